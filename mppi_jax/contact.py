@@ -1,0 +1,117 @@
+"""Contact quantities from the contact wrench: ZMP (centre of pressure), support region, friction.
+
+The wrench of each contact frame is the one :func:`mppi_jax.dynamics.contact_dynamics`
+returns: world-aligned force and moment on the robot at the frame's origin, rows as
+``Robot.contact_rows``. All frames are summed into one wrench about the first contact frame's
+origin (the sole point under the ankle for the planar leg) and expressed in that frame.
+
+With foot-frame force ``(fx, fy, fz)`` and moment ``(mx, my, mz)`` about an origin on the
+ground plane, the centre of pressure (the ZMP on flat ground) lies at::
+
+    x_zmp = -my / fz,   y_zmp = mx / fz
+
+in the foot frame (a normal load ``fz_i`` at ``x_i`` makes ``my = -sum x_i fz_i``).
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from mppi_jax.robot import Robot
+
+__all__ = ["ContactQuantities", "contact_quantities", "support_distance", "wrench6"]
+
+#: Normal forces below this [N] count as no contact; the ZMP is then evaluated with this
+#: value in the denominator, which places it far outside the sole instead of at NaN/inf.
+FZ_MIN = 1e-6
+
+
+class ContactQuantities(NamedTuple):
+    """Contact quantities at one instant.
+
+    Attributes:
+      zmp_local: ZMP ``(x, y)`` in the first contact frame [m].
+      zmp: ZMP in world coordinates ``(3,)`` [m].
+      support_distance: signed distance of the ZMP from the sole ``[heel, toe]`` along the
+        foot's x axis [m]: negative inside (its magnitude is the margin), positive outside.
+      inside: ``fz > 0`` and the ZMP inside the sole.
+      normal_force: ``fz`` in the foot frame [N]; positive pushes the foot up (contact holds).
+      friction_ratio: ``|f_tangential| / fz``; the foot does not slip while it is at most mu.
+      force, moment: the summed wrench in the foot frame, ``(3,)`` each.
+    """
+
+    zmp_local: jax.Array
+    zmp: jax.Array
+    support_distance: jax.Array
+    inside: jax.Array
+    normal_force: jax.Array
+    friction_ratio: jax.Array
+    force: jax.Array
+    moment: jax.Array
+
+
+def wrench6(robot: Robot, wrench: jax.Array) -> jax.Array:
+    """Scatters the ``(nc,)`` contact wrench into ``(n_sites, 6)`` rows ``(f, m)``."""
+    if jnp.shape(wrench) != (robot.nc,):
+        raise ValueError(f"wrench has shape {jnp.shape(wrench)}; {robot.name} needs ({robot.nc},).")
+    out, i = [], 0
+    for rows in robot.contact_rows:
+        w = jnp.zeros(6, wrench.dtype).at[np.asarray(rows)].set(wrench[i : i + len(rows)])
+        out.append(w)
+        i += len(rows)
+    return jnp.stack(out)
+
+
+def support_distance(robot: Robot, x: jax.Array) -> jax.Array:
+    """Signed distance of a foot-frame x coordinate from the sole (negative inside) [m]."""
+    heel, toe = robot.sole
+    return jnp.maximum(heel - x, x - toe)
+
+
+def contact_quantities(
+    robot: Robot,
+    wrench: jax.Array,
+    frames: tuple[tuple[jax.Array, jax.Array], ...],
+) -> ContactQuantities:
+    """ZMP, support-region test, normal force and friction ratio of the contact wrench.
+
+    Args:
+      robot: the robot.
+      wrench: ``(nc,)`` contact wrench from :func:`mppi_jax.dynamics.contact_dynamics`.
+      frames: per contact site ``(position (3,), rotation (3, 3))`` in the world, as from
+        :func:`mppi_jax.dynamics.contact_frame`.
+
+    Returns:
+      :class:`ContactQuantities`.
+    """
+    if not any(2 in rows for rows in robot.contact_rows):
+        raise ValueError("the contact rows carry no normal force (fz): the ZMP is undefined.")
+    if len(frames) != len(robot.contact_sites):
+        raise ValueError(f"got {len(frames)} frames for {len(robot.contact_sites)} contact sites.")
+    w = wrench6(robot, wrench)
+    p0, R0 = frames[0]
+    f = jnp.zeros(3, wrench.dtype)
+    mom = jnp.zeros(3, wrench.dtype)
+    for (p, _), ws in zip(frames, w):
+        f = f + ws[:3]
+        mom = mom + ws[3:] + jnp.cross(p - p0, ws[:3])
+    f_l, m_l = R0.T @ f, R0.T @ mom
+    fz = f_l[2]
+    fz_safe = jnp.maximum(fz, FZ_MIN)
+    zmp_local = jnp.stack([-m_l[1] / fz_safe, m_l[0] / fz_safe])
+    zmp = p0 + R0 @ jnp.concatenate([zmp_local, jnp.zeros(1, zmp_local.dtype)])
+    dist = support_distance(robot, zmp_local[0])
+    return ContactQuantities(
+        zmp_local=zmp_local,
+        zmp=zmp,
+        support_distance=dist,
+        inside=(fz > 0) & (dist <= 0),
+        normal_force=fz,
+        friction_ratio=jnp.linalg.norm(f_l[:2]) / fz_safe,
+        force=f_l,
+        moment=m_l,
+    )

@@ -1,0 +1,309 @@
+r"""Contact-consistent whole-body dynamics (the seed poster's Eq 3), from MJX quantities.
+
+Equations of motion with the contact wrench ``lam`` that the ground applies to the robot
+(MuJoCo's convention: ``h`` is ``qfrc_bias`` minus ``qfrc_passive``)::
+
+    M(q) qdd + h(q, qd) = B tau + Jc(q)^T lam
+
+The stance contact holds the contact frames still (no slip, no lift, no rotation of a flat
+foot), ``Jc qdd + Jcdot qd = 0``. Eliminating ``lam``::
+
+    Lambda_c = (Jc M^-1 Jc^T)^-1
+    lam      = -Lambda_c (Jc M^-1 (B tau - h) + Jcdot qd)
+    qdd      = M^-1 (B tau - h + Jc^T lam)
+
+(The poster writes the wrench on the other side of the equation, and its printed Eq 3 mixes
+the two sign conventions; this form is the one that satisfies the contact condition and
+agrees with MuJoCo's constrained dynamics, see ``tests/test_dynamics.py``.)
+
+``M`` is factorised once by Cholesky and never inverted. ``Lambda_c`` is applied through a
+Cholesky solve when the contact Jacobian has full row rank, and through an eigenvalue-cut
+pseudo-inverse when it does not (e.g. heel and toe points stacked on one flat foot: 4 rows
+of rank 3), which gives the minimum-norm wrench and no NaN.
+
+Accuracy: in float64 the contact condition holds to ~1e-12 and M, h, Jc match MuJoCo C to
+~1e-12 relative; in float32 to ~1e-5 relative (the rounding of a few hundred flops on
+quantities of order 10). See the tolerances in ``tests/test_dynamics.py``.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import jax.scipy.linalg as jsl
+import numpy as np
+from mujoco import mjx
+
+from mppi_jax.robot import Robot
+
+__all__ = [
+    "State",
+    "RigidBodyTerms",
+    "ContactDynamics",
+    "rigid_body_terms",
+    "contact_dynamics",
+    "step",
+    "static_torques",
+    "contact_frame",
+    "validate_state",
+]
+
+#: Relative eigenvalue cut-off of the pseudo-inverse used for rank-deficient contact sets.
+PINV_RCOND = 1e-7
+
+
+class State(NamedTuple):
+    """Robot state in generalized coordinates.
+
+    Attributes:
+      q: positions, shape ``(nq,)`` [m, rad].
+      qd: velocities, shape ``(nv,)`` [m/s, rad/s].
+    """
+
+    q: jax.Array
+    qd: jax.Array
+
+
+class RigidBodyTerms(NamedTuple):
+    """The rigid-body quantities of Eq 3 at one state.
+
+    Attributes:
+      M: joint-space inertia (armature included), ``(nv, nv)``.
+      h: ``qfrc_bias - qfrc_passive`` (Coriolis, centrifugal, gravity, springs, damping), ``(nv,)``.
+      Jc: stacked contact Jacobian, ``(nc, nv)``; rows as ``Robot.contact_rows``.
+      Jcdot_qd: ``d/dt(Jc) qd``, ``(nc,)``: the contact-frame acceleration when ``qdd = 0``.
+    """
+
+    M: jax.Array
+    h: jax.Array
+    Jc: jax.Array
+    Jcdot_qd: jax.Array
+
+
+class ContactDynamics(NamedTuple):
+    """Result of the contact-consistent dynamics.
+
+    Attributes:
+      qdd: generalized acceleration, ``(nv,)``.
+      wrench: contact wrench on the robot, ``(nc,)``, in world-aligned axes at each contact
+        frame's origin, rows as ``Robot.contact_rows`` (planar leg: fx [N], fz [N], my [N m]).
+      ok: scalar bool, true iff every output is finite. A jitted caller that cannot raise
+        checks this instead.
+    """
+
+    qdd: jax.Array
+    wrench: jax.Array
+    ok: jax.Array
+
+
+def _site_rows(robot: Robot, m: mjx.Model, d: mjx.Data) -> jax.Array:
+    """Stacked contact Jacobian from MJX kinematics (needs kinematics and com_pos)."""
+    rows = []
+    for sid, sel in zip(robot.contact_sites, robot.contact_rows):
+        jacp, jacr = mjx.jac(m, d, d.site_xpos[sid], int(robot.mj_model.site_bodyid[sid]))
+        J6 = jnp.concatenate([jacp.T, jacr.T], axis=0)
+        rows.append(J6[np.asarray(sel)])
+    return jnp.concatenate(rows, axis=0)
+
+
+def _position_data(robot: Robot, q: jax.Array) -> mjx.Data:
+    m = robot.model
+    d = robot.data0.replace(qpos=q)
+    d = mjx.kinematics(m, d)
+    return mjx.com_pos(m, d)
+
+
+def _terms_and_data(robot: Robot, q: jax.Array, qd: jax.Array):
+    m = robot.model
+
+    def kin(q_):
+        d = _position_data(robot, q_)
+        Jc = _site_rows(robot, m, d)
+        return Jc @ qd, (d, Jc)
+
+    # One pass gives the kinematics, Jc and (the tangent of Jc(q) qd along qd) Jcdot qd exactly.
+    _, Jcdot_qd, (d, Jc) = jax.jvp(kin, (q,), (qd,), has_aux=True)
+    d = mjx.crb(m, d.replace(qvel=qd))
+    M = mjx.full_m(m, d)
+    d = mjx.com_vel(m, d)
+    d = mjx.rne(m, d)
+    h = d.qfrc_bias
+    if robot.has_passive:
+        h = h - mjx.passive(m, d).qfrc_passive
+    return RigidBodyTerms(M=M, h=h, Jc=Jc, Jcdot_qd=Jcdot_qd), d
+
+
+def _check(robot: Robot, q=None, qd=None, tau=None) -> None:
+    """Static shape checks, and value checks when the inputs are concrete (not traced)."""
+    for name, x, n in (("q", q, robot.nq), ("qd", qd, robot.nv), ("tau", tau, robot.nu)):
+        if x is None:
+            continue
+        shape = jnp.shape(x)
+        if shape != (n,):
+            hint = " (for a batch, wrap the call in jax.vmap)" if len(shape) > 1 else ""
+            raise ValueError(f"{name} has shape {shape}; {robot.name} needs ({n},){hint}.")
+        if not isinstance(x, jax.core.Tracer):
+            bad = np.flatnonzero(~np.isfinite(np.asarray(x)))
+            if bad.size:
+                raise ValueError(
+                    f"{name} has non-finite entries at indices {bad.tolist()} "
+                    f"({np.asarray(x)[bad].tolist()}): pass a finite state and torque."
+                )
+
+
+def validate_state(robot: Robot, q, qd) -> None:
+    """Raises ``ValueError`` naming the problem if ``(q, qd)`` has a wrong shape or NaN/inf."""
+    _check(robot, q=q, qd=qd)
+
+
+@jax.jit
+def _rigid_body_terms(robot: Robot, q, qd) -> RigidBodyTerms:
+    return _terms_and_data(robot, q, qd)[0]
+
+
+def rigid_body_terms(robot: Robot, q: jax.Array, qd: jax.Array) -> RigidBodyTerms:
+    """Computes ``M``, ``h``, ``Jc`` and ``Jcdot qd`` with MJX.
+
+    Args:
+      robot: the robot.
+      q: positions ``(nq,)``.
+      qd: velocities ``(nv,)``.
+
+    Returns:
+      The :class:`RigidBodyTerms`.
+
+    Raises:
+      ValueError: on a wrong shape or (for concrete inputs) a non-finite entry.
+    """
+    _check(robot, q=q, qd=qd)
+    return _rigid_body_terms(robot, q, qd)
+
+
+def _solve_contact(robot: Robot, terms: RigidBodyTerms, qd, tau, contact_damping):
+    M, h, Jc, Jcdot_qd = terms
+    L = jsl.cho_factor(M, lower=True)
+    f = jnp.asarray(robot.B, M.dtype) @ tau - h
+    # One triangular solve pair for both right-hand sides: M^-1 [Jc^T, f].
+    sol = jsl.cho_solve(L, jnp.concatenate([Jc.T, f[:, None]], axis=1))
+    MinvJt, qdd_free = sol[:, :-1], sol[:, -1]
+    A = Jc @ MinvJt  # Jc M^-1 Jc^T = Lambda_c^-1
+    b = Jc @ qdd_free + Jcdot_qd
+    if contact_damping is not None:
+        b = b + contact_damping * (Jc @ qd)
+    if robot.contact_full_rank:
+        lam = -jsl.cho_solve(jsl.cho_factor(A, lower=True), b)
+    else:
+        w, V = jnp.linalg.eigh(A)
+        cut = PINV_RCOND * jnp.max(jnp.abs(w))
+        winv = jnp.where(w > cut, 1.0 / jnp.where(w > cut, w, 1.0), 0.0)
+        lam = -(V * winv) @ (V.T @ b)
+    qdd = qdd_free + MinvJt @ lam
+    ok = jnp.all(jnp.isfinite(qdd)) & jnp.all(jnp.isfinite(lam))
+    return ContactDynamics(qdd=qdd, wrench=lam, ok=ok)
+
+
+@jax.jit
+def _contact_dynamics(robot, q, qd, tau, contact_damping):
+    terms = _rigid_body_terms(robot, q, qd)
+    return _solve_contact(robot, terms, qd, tau, contact_damping)
+
+
+def contact_dynamics(
+    robot: Robot,
+    q: jax.Array,
+    qd: jax.Array,
+    tau: jax.Array,
+    contact_damping: float | jax.Array | None = None,
+) -> ContactDynamics:
+    """Contact-consistent forward dynamics (Eq 3): acceleration and contact wrench.
+
+    Pure and jittable; vmap it over states and torques for a batch.
+
+    Args:
+      robot: the robot.
+      q: positions ``(nq,)``.
+      qd: velocities ``(nv,)``.
+      tau: actuator torques ``(nu,)`` [N m], in actuator order.
+      contact_damping: optional Baumgarte gain ``kd`` [1/s]: enforce
+        ``Jc qdd + Jcdot qd = -kd Jc qd`` instead, which bleeds off contact-frame velocity
+        that integration error leaves behind. ``None`` (default) is the exact Eq 3.
+
+    Returns:
+      :class:`ContactDynamics` with ``qdd``, ``wrench`` and the finiteness flag ``ok``.
+
+    Raises:
+      ValueError: on a wrong shape or (for concrete inputs) a non-finite entry.
+    """
+    _check(robot, q=q, qd=qd, tau=tau)
+    return _contact_dynamics(robot, q, qd, tau, contact_damping)
+
+
+def step(
+    robot: Robot,
+    state: State,
+    tau: jax.Array,
+    dt: float | jax.Array,
+    contact_damping: float | jax.Array | None = None,
+) -> tuple[State, ContactDynamics]:
+    """Integrates the contact-consistent dynamics over one step ``dt`` (semi-implicit Euler).
+
+    ``qd' = qd + dt qdd``, ``q' = q + dt qd'``. Semi-implicit (symplectic) Euler is MuJoCo's
+    own default scheme, costs one dynamics evaluation per step (the MPPI rollout is bound by
+    that evaluation), and keeps energy bounded where explicit Euler gains it.
+
+    Args:
+      robot: the robot.
+      state: the current :class:`State`.
+      tau: actuator torques ``(nu,)``.
+      dt: time step [s].
+      contact_damping: see :func:`contact_dynamics`.
+
+    Returns:
+      ``(next_state, dynamics)``: the state after ``dt`` and the :class:`ContactDynamics` at
+      the current state (its wrench is the one that acted over the step).
+    """
+    out = contact_dynamics(robot, state.q, state.qd, tau, contact_damping)
+    qd = state.qd + dt * out.qdd
+    q = state.q + dt * qd
+    return State(q=q, qd=qd), out
+
+
+@jax.jit
+def _static_torques(robot: Robot, q):
+    terms = _rigid_body_terms(robot, q, jnp.zeros(robot.nv, q.dtype))
+    A = jnp.concatenate([jnp.asarray(robot.B, q.dtype), terms.Jc.T], axis=1)
+    # Minimum-norm [tau; lam] with B tau + Jc^T lam = h (qdd = 0, qd = 0).
+    x = A.T @ jnp.linalg.solve(A @ A.T, terms.h)
+    return x[: robot.nu], x[robot.nu :]
+
+
+def static_torques(robot: Robot, q: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """Torques that hold the robot still in pose ``q`` with the stance contact.
+
+    Solves ``B tau + Jc^T lam = h(q, 0)`` for the minimum-norm ``(tau, lam)``. With as many
+    unknowns as dofs (the free-pitch leg) the answer is unique; with more (the rail leg, whose
+    rail also carries a pitch moment) it is the smallest one.
+
+    Args:
+      robot: the robot.
+      q: positions ``(nq,)``.
+
+    Returns:
+      ``(tau, wrench)``.
+    """
+    _check(robot, q=q)
+    return _static_torques(robot, q)
+
+
+@jax.jit
+def _contact_frame(robot: Robot, q):
+    d = _position_data(robot, q)
+    return tuple((d.site_xpos[s], d.site_xmat[s]) for s in robot.contact_sites)
+
+
+def contact_frame(robot: Robot, q: jax.Array) -> tuple[tuple[jax.Array, jax.Array], ...]:
+    """World position ``(3,)`` and rotation ``(3, 3)`` of each contact frame at ``q``."""
+    _check(robot, q=q)
+    return _contact_frame(robot, q)

@@ -1,0 +1,343 @@
+"""Robot description: an MJCF model plus the static facts the whole-body dynamics needs.
+
+A :class:`Robot` is immutable. Its only traced content is the ``mjx.Model`` and a template
+``mjx.Data``; every index, the actuation matrix and the support region are static Python /
+NumPy values fixed at load time. It is a JAX pytree, so it can be passed to jitted functions
+as an ordinary argument; passing the same ``Robot`` again does not recompile.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+from collections.abc import Sequence
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+from mujoco import mjx
+
+__all__ = ["Robot", "load_robot", "model_path", "MODELS"]
+
+# Installed wheels carry the models inside the package (pyproject maps models/ to
+# mppi_jax/models); a source checkout has them at the repository's top level.
+_HERE = Path(__file__).resolve().parent
+_MODELS_DIR = next(
+    (p for p in (_HERE / "models", _HERE.parent / "models") if (p / "planar_leg.xml").is_file()),
+    _HERE / "models",
+)
+
+#: Models shipped with the package, by short name.
+MODELS = {
+    "planar_leg": "planar_leg.xml",
+    "planar_leg_free": "planar_leg_free.xml",
+}
+
+#: Names of the six rows of a site Jacobian / wrench: force x, y, z then moment x, y, z
+#: (world-aligned axes, at the site's origin).
+WRENCH_ROWS = ("fx", "fy", "fz", "mx", "my", "mz")
+
+
+def model_path(name: str) -> Path:
+    """Returns the path of a shipped model, by short name or file name.
+
+    Args:
+      name: ``"planar_leg"``, ``"planar_leg_free"`` (with or without ``.xml``), or a path to an
+        existing MJCF file.
+
+    Raises:
+      FileNotFoundError: if nothing by that name exists.
+    """
+    if os.path.isfile(name):
+        return Path(name)
+    stem = name[:-4] if name.endswith(".xml") else name
+    if stem in MODELS:
+        return _MODELS_DIR / MODELS[stem]
+    raise FileNotFoundError(
+        f"no model {name!r}: pass a path to an MJCF file or one of {sorted(MODELS)}"
+    )
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Robot:
+    """A legged robot for whole-body MPPI.
+
+    Attributes:
+      mj_model: the MuJoCo C model (for plants and reference checks).
+      model: the MJX model (traced).
+      data0: a template MJX data at the keyframe (traced; only its buffers are reused).
+      name: the model's name.
+      nq, nv, nu: sizes of the position, velocity and actuation vectors.
+      base_dofs: dof indices that no actuator drives (the floating base).
+      actuated_dofs: dof index driven by each actuator, in actuator order.
+      B: actuation selection matrix, shape ``(nv, nu)``: generalized force = ``B @ tau``.
+      tau_limits: ``(nu, 2)`` lower/upper actuator torque [N m].
+      contact_sites: site ids of the contact frames, in order.
+      contact_rows: for each contact site, the rows of its 6-row wrench (see ``WRENCH_ROWS``)
+        that are constrained. The stacked contact Jacobian ``Jc`` has ``nc = sum(len(rows))`` rows.
+      contact_full_rank: whether ``Jc`` has full row rank at the keyframe; if not, the dynamics
+        uses a pseudo-inverse instead of a Cholesky factorisation of ``Jc M^-1 Jc^T``.
+      sole: ``(heel, toe)``: the support region along the first contact frame's x axis [m],
+        relative to its origin.
+      q0: keyframe position, shape ``(nq,)``.
+      has_passive: whether the model has joint springs or dampers (static switch).
+    """
+
+    mj_model: mujoco.MjModel
+    model: mjx.Model
+    data0: mjx.Data
+    name: str
+    nq: int
+    nv: int
+    nu: int
+    base_dofs: tuple[int, ...]
+    actuated_dofs: tuple[int, ...]
+    B: np.ndarray
+    tau_limits: np.ndarray
+    contact_sites: tuple[int, ...]
+    contact_rows: tuple[tuple[int, ...], ...]
+    contact_full_rank: bool
+    sole: tuple[float, float]
+    q0: np.ndarray
+    has_passive: bool
+
+    @property
+    def nc(self) -> int:
+        """Number of constrained contact directions (rows of ``Jc``)."""
+        return sum(len(r) for r in self.contact_rows)
+
+    @property
+    def dtype(self):
+        """Floating dtype of the MJX model's arrays (float32, or float64 under x64)."""
+        return self.data0.qpos.dtype
+
+    def __repr__(self) -> str:
+        rows = [tuple(WRENCH_ROWS[i] for i in r) for r in self.contact_rows]
+        return (
+            f"Robot({self.name!r}, nq={self.nq}, nv={self.nv}, nu={self.nu}, "
+            f"base_dofs={self.base_dofs}, contact_rows={rows}, sole={self.sole}, "
+            f"dtype={self.dtype})"
+        )
+
+
+_STATIC = [f.name for f in dataclasses.fields(Robot) if f.name not in ("model", "data0")]
+
+
+class _Static:
+    """The static half of a Robot, compared by identity.
+
+    Each Robot keeps one, so flattening the same Robot twice gives equal aux data and jit
+    caches hit.
+    """
+
+    __slots__ = ("values",)
+
+    def __init__(self, values):
+        self.values = values
+
+
+def _flatten(r: Robot):
+    aux = r.__dict__.get("_aux")
+    if aux is None:
+        aux = _Static({k: getattr(r, k) for k in _STATIC})
+        object.__setattr__(r, "_aux", aux)
+    return (r.model, r.data0), aux
+
+
+def _unflatten(aux: _Static, children) -> Robot:
+    model, data0 = children
+    r = Robot(model=model, data0=data0, **aux.values)
+    object.__setattr__(r, "_aux", aux)
+    return r
+
+
+jax.tree_util.register_pytree_node(Robot, _flatten, _unflatten)
+
+
+def _site_id(m: mujoco.MjModel, name: str, role: str) -> int:
+    sid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, name)
+    if sid < 0:
+        have = [m.site(i).name for i in range(m.nsite)]
+        raise ValueError(
+            f"the model has no site {name!r} for the {role}; "
+            f"its sites are {have}. Add <site name={name!r}/> to the foot body or pass "
+            f"another name."
+        )
+    if m.site_bodyid[sid] == 0:
+        raise ValueError(f"site {name!r} ({role}) is on the world body; it must be on the robot.")
+    return sid
+
+
+def _site_jacobian(m: mujoco.MjModel, d: mujoco.MjData, sid: int) -> np.ndarray:
+    jacp = np.zeros((3, m.nv))
+    jacr = np.zeros((3, m.nv))
+    mujoco.mj_jacSite(m, d, jacp, jacr, sid)
+    return np.vstack([jacp, jacr])
+
+
+def _validate_actuators(m: mujoco.MjModel) -> tuple[np.ndarray, tuple[int, ...], np.ndarray]:
+    if m.nu == 0:
+        raise ValueError("model has no actuators: add <motor joint=.../> for each leg joint.")
+    B = np.zeros((m.nv, m.nu))
+    dofs = []
+    for i in range(m.nu):
+        a = m.actuator(i)
+        name = a.name or f"actuator {i}"
+        if int(a.trntype[0]) != int(mujoco.mjtTrn.mjTRN_JOINT):
+            raise ValueError(f"{name}: only joint-transmission actuators are supported.")
+        j = int(a.trnid[0])
+        if int(m.jnt_type[j]) not in (
+            int(mujoco.mjtJoint.mjJNT_HINGE),
+            int(mujoco.mjtJoint.mjJNT_SLIDE),
+        ):
+            raise ValueError(f"{name}: drives a joint that is not a hinge or slide.")
+        if (
+            int(a.dyntype[0]) != int(mujoco.mjtDyn.mjDYN_NONE)
+            or int(a.gaintype[0]) != int(mujoco.mjtGain.mjGAIN_FIXED)
+            or int(a.biastype[0]) != int(mujoco.mjtBias.mjBIAS_NONE)
+        ):
+            raise ValueError(
+                f"{name}: must be a plain torque motor (<motor>), so that ctrl is the torque."
+            )
+        dof = int(m.jnt_dofadr[j])
+        if dof in dofs:
+            raise ValueError(f"{name}: joint {m.joint(j).name!r} is driven by two actuators.")
+        dofs.append(dof)
+        B[dof, i] = a.gear[0] * a.gainprm[0]
+    lim = np.full((m.nu, 2), [-np.inf, np.inf])
+    for i in range(m.nu):
+        if m.actuator_ctrllimited[i]:
+            lim[i] = m.actuator_ctrlrange[i] * m.actuator_gear[i, 0]
+        if m.actuator_forcelimited[i]:
+            lim[i] = np.clip(lim[i], *m.actuator_forcerange[i])
+    return B, tuple(dofs), lim
+
+
+def load_robot(
+    path: str | os.PathLike = "planar_leg",
+    *,
+    contact_sites: Sequence[str] = ("foot",),
+    support_sites: tuple[str, str] = ("heel", "toe"),
+    contact_rows: Sequence[Sequence[str]] | None = None,
+    keyframe: str | int = "stance",
+) -> Robot:
+    """Loads an MJCF model into a validated, immutable :class:`Robot`.
+
+    The MJX arrays take the current default float type: load under ``jax.enable_x64(True)``
+    for a float64 robot.
+
+    Args:
+      path: MJCF file, or the short name of a shipped model (see :data:`MODELS`).
+      contact_sites: names of the sites whose frames the stance contact holds still.
+      support_sites: ``(heel, toe)`` site names bounding the sole along the first contact
+        frame's x axis (the support region of the ZMP).
+      contact_rows: per contact site, which of ``("fx", "fy", "fz", "mx", "my", "mz")`` are
+        constrained. By default the rows whose Jacobian is not identically zero (for a planar
+        leg: fx, fz, my), found at several random configurations.
+      keyframe: the stance keyframe (name or index) that gives ``q0``.
+
+    Returns:
+      The robot.
+
+    Raises:
+      ValueError: if the model lacks actuators, the contact or support sites, the keyframe,
+        or has joints the dynamics does not support; the message names what is missing.
+    """
+    path = model_path(str(path))
+    m = mujoco.MjModel.from_xml_path(str(path))
+    name = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_MODEL, 0) or path.stem
+
+    for j in range(m.njnt):
+        if int(m.jnt_type[j]) in (int(mujoco.mjtJoint.mjJNT_FREE), int(mujoco.mjtJoint.mjJNT_BALL)):
+            raise ValueError(
+                f"joint {m.joint(j).name!r} is a free or ball joint: this version supports "
+                "hinge and slide joints only (nq == nv); build the floating base from slides "
+                "and hinges."
+            )
+    B, actuated, lim = _validate_actuators(m)
+    base = tuple(i for i in range(m.nv) if i not in actuated)
+    if not base:
+        raise ValueError("model has no unactuated (floating-base) dofs: it is not a legged robot.")
+
+    if not contact_sites:
+        raise ValueError("contact_sites is empty: name at least one contact frame site.")
+    sites = tuple(_site_id(m, s, "contact frame") for s in contact_sites)
+    heel, toe = (_site_id(m, s, "support region") for s in support_sites)
+
+    if isinstance(keyframe, str):
+        k = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_KEY, keyframe)
+        if k < 0:
+            raise ValueError(
+                f"model has no keyframe {keyframe!r}: add <key name={keyframe!r} qpos=.../> "
+                "with the stance pose."
+            )
+    else:
+        k = int(keyframe)
+        if not 0 <= k < m.nkey:
+            raise ValueError(f"keyframe index {k} out of range: the model has {m.nkey} keyframes.")
+    d = mujoco.MjData(m)
+    mujoco.mj_resetDataKeyframe(m, d, k)
+    mujoco.mj_forward(m, d)
+    q0 = d.qpos.copy()
+
+    # The sole along the first contact frame's x axis.
+    R = d.site_xmat[sites[0]].reshape(3, 3)
+    xs = sorted(float((R.T @ (d.site_xpos[s] - d.site_xpos[sites[0]]))[0]) for s in (heel, toe))
+    if not xs[1] > xs[0]:
+        raise ValueError(f"support sites {support_sites} coincide along the foot axis.")
+
+    if contact_rows is None:
+        rng = np.random.default_rng(0)
+        dr = mujoco.MjData(m)
+        norms = np.zeros((len(sites), 6))
+        for _ in range(5):
+            dr.qpos[:] = q0 + rng.uniform(-0.5, 0.5, m.nq)
+            mujoco.mj_kinematics(m, dr)
+            mujoco.mj_comPos(m, dr)
+            for i, s in enumerate(sites):
+                norms[i] += np.abs(_site_jacobian(m, dr, s)).sum(axis=1)
+        rows = tuple(tuple(int(r) for r in np.flatnonzero(n > 1e-9)) for n in norms)
+    else:
+        if len(contact_rows) != len(sites):
+            raise ValueError(
+                f"contact_rows has {len(contact_rows)} entries for {len(sites)} contact sites."
+            )
+        rows = []
+        for r in contact_rows:
+            bad = [x for x in r if x not in WRENCH_ROWS]
+            if bad or not r:
+                raise ValueError(f"contact_rows entry {r!r}: choose from {WRENCH_ROWS}.")
+            rows.append(tuple(WRENCH_ROWS.index(x) for x in r))
+        rows = tuple(rows)
+    Jc = np.vstack([_site_jacobian(m, d, s)[list(r)] for s, r in zip(sites, rows)])
+    full_rank = bool(np.linalg.matrix_rank(Jc, tol=1e-8) == Jc.shape[0])
+
+    has_passive = bool(
+        np.any(m.dof_damping) or np.any(m.jnt_stiffness) or np.any(m.dof_frictionloss)
+    )
+    if np.any(m.dof_frictionloss):
+        raise ValueError("dof frictionloss is not supported by the rigid contact dynamics.")
+
+    mx = mjx.put_model(m, impl="jax")
+    dx = mjx.make_data(mx, impl="jax").replace(qpos=jnp.asarray(q0, dtype=mx.qpos0.dtype))
+    return Robot(
+        mj_model=m,
+        model=mx,
+        data0=dx,
+        name=name,
+        nq=m.nq,
+        nv=m.nv,
+        nu=m.nu,
+        base_dofs=base,
+        actuated_dofs=actuated,
+        B=B,
+        tau_limits=lim,
+        contact_sites=sites,
+        contact_rows=rows,
+        contact_full_rank=full_rank,
+        sole=(xs[0], xs[1]),
+        q0=q0,
+        has_passive=has_passive,
+    )

@@ -1,0 +1,322 @@
+"""The contact-consistent dynamics (Eq 3) against MuJoCo's C engine, the reference.
+
+Tolerances (relative to the largest entry of the quantity compared):
+  - M, h, Jc vs mj_fullM / qfrc_bias / mj_jacSite: float64 1e-10, float32 1e-5
+    (float32 rounding of a few hundred flops on entries of order 1-100).
+  - Jcdot qd vs a central difference of MuJoCo C's Jc along qd: 1e-6 (the difference's
+    truncation error, O(eps^2) with eps = 1e-5).
+  - Contact condition ||Jc qdd + Jcdot qd||: float64 1e-12, float32 1e-5 relative to
+    |Jc| |qdd| + |Jcdot qd| (rounding through two Cholesky solves).
+  - MuJoCo weld: see test_matches_mujoco_weld.
+"""
+
+import functools
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+import pytest
+from conftest import DTYPES, MODELS, random_states
+
+import mppi_jax as mj
+from mppi_jax.dynamics import _rigid_body_terms
+
+N_STATES = 20
+TERMS_RTOL = {"float32": 1e-5, "float64": 1e-10}
+COND_RTOL = {"float32": 1e-5, "float64": 1e-12}
+
+
+@functools.cache
+def _batched(robot):
+    """One compiled batch evaluation of the terms and the dynamics per robot."""
+
+    def f(q, qd, tau):
+        return mj.rigid_body_terms(robot, q, qd), mj.contact_dynamics(robot, q, qd, tau)
+
+    return jax.jit(jax.vmap(f))
+
+
+def _eval(robot, dtype, q, qd, tau):
+    with jax.enable_x64(dtype == "float64"):
+        dt = robot.dtype
+        out = _batched(robot)(jnp.asarray(q, dt), jnp.asarray(qd, dt), jnp.asarray(tau, dt))
+        return jax.tree.map(np.asarray, out)
+
+
+def _mujoco_terms(robot, q, qd):
+    m = robot.mj_model
+    d = mujoco.MjData(m)
+    d.qpos[:], d.qvel[:] = q, qd
+    mujoco.mj_forward(m, d)
+    M = np.zeros((m.nv, m.nv))
+    mujoco.mj_fullM(m, d, M)
+    rows = []
+    for sid, sel in zip(robot.contact_sites, robot.contact_rows):
+        jacp, jacr = np.zeros((3, m.nv)), np.zeros((3, m.nv))
+        mujoco.mj_jacSite(m, d, jacp, jacr, sid)
+        rows.append(np.vstack([jacp, jacr])[list(sel)])
+    return M, d.qfrc_bias - d.qfrc_passive, np.vstack(rows)
+
+
+def _rel(a, b):
+    return np.max(np.abs(a - b)) / max(np.max(np.abs(b)), 1e-12)
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+@pytest.mark.parametrize("name", MODELS)
+def test_terms_match_mujoco(robots, name, dtype):
+    robot = robots[name, dtype]
+    q, qd, tau = random_states(robot, N_STATES, seed=1)
+    terms, out = _eval(robot, dtype, q, qd, tau)
+    assert terms.M.dtype == np.dtype(dtype)
+    for i in range(N_STATES):
+        M, h, Jc = _mujoco_terms(robot, q[i], qd[i])
+        assert _rel(terms.M[i], M) < TERMS_RTOL[dtype], i
+        assert _rel(terms.h[i], h) < TERMS_RTOL[dtype], i
+        assert _rel(terms.Jc[i], Jc) < TERMS_RTOL[dtype], i
+
+
+@pytest.mark.parametrize("name", MODELS)
+def test_jcdot_matches_finite_difference(robots, name):
+    robot = robots[name, "float64"]
+    q, qd, tau = random_states(robot, 5, seed=2)
+    terms, _ = _eval(robot, "float64", q, qd, tau)
+    eps = 1e-5
+    for i in range(5):
+        Jp = _mujoco_terms(robot, q[i] + eps * qd[i], qd[i])[2]
+        Jm = _mujoco_terms(robot, q[i] - eps * qd[i], qd[i])[2]
+        ref = (Jp - Jm) / (2 * eps) @ qd[i]
+        assert _rel(terms.Jcdot_qd[i], ref) < 1e-6
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+@pytest.mark.parametrize("name", MODELS)
+def test_contact_condition(robots, name, dtype):
+    robot = robots[name, dtype]
+    q, qd, tau = random_states(robot, N_STATES, seed=3)
+    terms, out = _eval(robot, dtype, q, qd, tau)
+    assert out.ok.all()
+    for i in range(N_STATES):
+        a = terms.Jc[i] @ out.qdd[i]
+        resid = np.linalg.norm(a + terms.Jcdot_qd[i])
+        # Scale of the terms that cancel: |Jc| |qdd| and |Jcdot qd|.
+        scale = np.linalg.norm(terms.Jc[i], 2) * np.linalg.norm(out.qdd[i])
+        scale += np.linalg.norm(terms.Jcdot_qd[i])
+        assert resid <= COND_RTOL[dtype] * scale, (i, resid, scale)
+        # The equations of motion hold with the returned wrench.
+        lhs = terms.M[i] @ out.qdd[i] + terms.h[i]
+        rhs = robot.B @ tau[i] + terms.Jc[i].T @ out.wrench[i]
+        assert _rel(lhs, rhs) < 100 * TERMS_RTOL[dtype]
+
+
+def _weld_model(robot, solimp):
+    """The same robot with its contact frame welded to a mocap anchor; contacts and limits off."""
+    spec = mujoco.MjSpec.from_file(str(mj.model_path(robot.name)))
+    spec.worldbody.add_body(name="anchor", mocap=True).add_site(name="anchor")
+    eq = spec.add_equality(
+        type=mujoco.mjtEq.mjEQ_WELD,
+        objtype=mujoco.mjtObj.mjOBJ_SITE,
+        name1=robot.mj_model.site(robot.contact_sites[0]).name,
+        name2="anchor",
+    )
+    eq.solimp = [solimp, solimp, 0.001, 0.5, 2]
+    spec.option.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
+    spec.option.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_LIMIT)
+    return spec.compile()
+
+
+def _weld_errors(robot, q, qd, tau, qdd, wrench, solimp):
+    m = _weld_model(robot, solimp)
+    d = mujoco.MjData(m)
+    sid = robot.contact_sites[0]
+    e_acc, e_frc = [], []
+    for i in range(len(q)):
+        d.qpos[:], d.qvel[:], d.ctrl[:] = q[i], qd[i], tau[i]
+        mujoco.mj_kinematics(m, d)
+        quat = np.zeros(4)
+        mujoco.mju_mat2Quat(quat, d.site_xmat[sid])
+        d.mocap_pos[0], d.mocap_quat[0] = d.site_xpos[sid], quat
+        mujoco.mj_forward(m, d)
+        Jc = _mujoco_terms(robot, q[i], qd[i])[2]
+        e_acc.append(_rel(qdd[i], d.qacc))
+        e_frc.append(_rel(Jc.T @ wrench[i], d.qfrc_constraint))
+    return np.max(e_acc), np.max(e_frc)
+
+
+@pytest.mark.parametrize("name", MODELS)
+def test_matches_mujoco_weld(robots, name):
+    """Agreement with MuJoCo's own constrained dynamics, the foot welded in place.
+
+    States are on the constraint manifold (weld error zero, Jc qd = 0), so MuJoCo's reference
+    acceleration aref (its Baumgarte terms) is zero and the only difference from the rigid
+    Eq 3 is MuJoCo's soft-constraint regularisation R = (1 - d)/d * diag(A) with impedance
+    d = solimp[0]. At d = 0.9999 (MuJoCo's stiffest) that perturbs the constraint force by
+    ~1e-4 relative, amplified by the conditioning of Jc M^-1 Jc^T into the accelerations of
+    the light links: we allow 2e-3 on the constraint force and 1e-2 on qacc. The test also
+    shows the difference is the regularisation: it shrinks tenfold when (1 - d) does.
+    """
+    robot = robots[name, "float64"]
+    q, qd, tau = random_states(robot, 10, seed=4)
+    Jcs = [_mujoco_terms(robot, q[i], qd[i])[2] for i in range(10)]
+    qd = np.stack([v - np.linalg.pinv(J) @ (J @ v) for v, J in zip(qd, Jcs)])
+    _, out = _eval(robot, "float64", q, qd, tau)
+    acc4, frc4 = _weld_errors(robot, q, qd, tau, out.qdd, out.wrench, 0.9999)
+    acc3, frc3 = _weld_errors(robot, q, qd, tau, out.qdd, out.wrench, 0.999)
+    assert frc4 < 2e-3 and acc4 < 1e-2, (frc4, acc4)
+    assert 5 < frc3 / frc4 < 20 and 5 < acc3 / acc4 < 20, (frc3 / frc4, acc3 / acc4)
+
+
+@pytest.mark.parametrize("name", MODELS)
+def test_statics(robots, name):
+    """In the stance with the holding torques qdd ~ 0, the foot carries the weight, and on
+    the free-pitch leg the ZMP sits under the centre of mass. (On the rail leg the rail also
+    carries a pitch moment, so there the ZMP is set by the torque distribution instead.)"""
+    robot = robots[name, "float64"]
+    with jax.enable_x64(True):
+        q = jnp.asarray(robot.q0)
+        tau, lam = mj.static_torques(robot, q)
+        out = mj.contact_dynamics(robot, q, jnp.zeros(robot.nv), tau)
+        cq = mj.contact_quantities(robot, out.wrench, mj.contact_frame(robot, q))
+        tau, lam, out, cq = jax.tree.map(np.asarray, (tau, lam, out, cq))
+    weight = mujoco.mj_getTotalmass(robot.mj_model) * 9.81
+    assert np.max(np.abs(out.qdd)) < 1e-9
+    np.testing.assert_allclose(out.wrench, lam, atol=1e-9)
+    np.testing.assert_allclose(cq.normal_force, weight, rtol=1e-9)
+    assert abs(cq.force[0]) < 1e-9
+    assert cq.inside
+    assert np.all(np.abs(tau) <= robot.tau_limits[:, 1])
+    if name == "planar_leg_free":
+        d = mujoco.MjData(robot.mj_model)
+        d.qpos[:] = robot.q0
+        mujoco.mj_forward(robot.mj_model, d)
+        com_x = d.subtree_com[robot.mj_model.body("base").id][0]
+        assert abs(float(cq.zmp[0]) - com_x) < 1e-9
+
+
+@pytest.mark.parametrize("name", MODELS)
+def test_statics_hold_in_mujoco(robots, name):
+    """The holding torques keep MuJoCo's plant still (real contacts) and its contact force
+    matches the predicted wrench to within the soft contact's settling (1 %)."""
+    robot = robots[name, "float64"]
+    with jax.enable_x64(True):
+        tau, lam = map(np.asarray, mj.static_torques(robot, jnp.asarray(robot.q0)))
+    m = robot.mj_model
+    d = mujoco.MjData(m)
+    d.qpos[:] = robot.q0
+    mujoco.mj_forward(m, d)
+    p0 = d.site_xpos[robot.contact_sites[0]].copy()
+    act = list(robot.actuated_dofs)
+    for _ in range(500):  # 0.5 s; light PD only damps the settling into the soft contact
+        d.ctrl[:] = tau + 50.0 * (robot.q0[act] - d.qpos[act]) - 2.0 * d.qvel[act]
+        mujoco.mj_step(m, d)
+    f, total = np.zeros(6), np.zeros(3)
+    for c in range(d.ncon):
+        mujoco.mj_contactForce(m, d, c, f)
+        total += d.contact.frame[c].reshape(3, 3).T @ f[:3]
+    assert np.linalg.norm(d.site_xpos[robot.contact_sites[0]] - p0) < 1e-4
+    assert np.max(np.abs(d.qpos - robot.q0)) < 5e-3
+    np.testing.assert_allclose(total[2], lam[1], rtol=1e-2)
+
+
+def test_rank_deficient_contact_set(robots):
+    """Heel and toe points stacked (4 rows of rank 3) give no NaN, and where the contact is
+    consistent (Jc qd = 0) the same motion as the 3-row foot frame."""
+    with jax.enable_x64(True):
+        pts = mj.load_robot(
+            "planar_leg_free",
+            contact_sites=("heel", "toe"),
+            contact_rows=(("fx", "fz"), ("fx", "fz")),
+        )
+    assert not pts.contact_full_rank and pts.nc == 4
+    frame = robots["planar_leg_free", "float64"]
+    q, qd, tau = random_states(pts, 10, seed=5)
+    terms_p, out_any = _eval(pts, "float64", q, qd, tau)
+    assert np.all(np.isfinite(out_any.qdd)) and np.all(np.isfinite(out_any.wrench))
+    assert out_any.ok.all()
+    qd = np.stack([v - np.linalg.pinv(J) @ (J @ v) for v, J in zip(qd, terms_p.Jc)])
+    terms_p, out_p = _eval(pts, "float64", q, qd, tau)
+    _, out_f = _eval(frame, "float64", q, qd, tau)
+    for i in range(10):
+        resid = terms_p.Jc[i] @ out_p.qdd[i] + terms_p.Jcdot_qd[i]
+        assert np.linalg.norm(resid) < 1e-8 * (1 + np.linalg.norm(terms_p.Jcdot_qd[i]))
+        assert _rel(out_p.qdd[i], out_f.qdd[i]) < 1e-7
+    # float32 too: finite.
+    pts32 = mj.load_robot(
+        "planar_leg_free", contact_sites=("heel", "toe"), contact_rows=(("fx", "fz"),) * 2
+    )
+    _, out32 = _eval(pts32, "float32", q, qd, tau)
+    assert np.all(np.isfinite(out32.qdd)) and out32.ok.all()
+
+
+def test_step_keeps_contact(robots):
+    """Integrating with step: the foot stays put (to O(dt^2) drift) over a short rollout."""
+    robot = robots["planar_leg_free", "float64"]
+    with jax.enable_x64(True):
+        q0 = jnp.asarray(robot.q0)
+        tau, _ = mj.static_torques(robot, q0)
+        tau = tau + jnp.array([2.0, -3.0, 1.0])
+
+        @jax.jit
+        def roll(state):
+            def body(s, _):
+                s, out = mj.step(robot, s, tau, 0.005)
+                return s, out.wrench
+
+            return jax.lax.scan(body, state, None, length=20)
+
+        final, wrenches = roll(mj.State(q0, jnp.zeros(robot.nv)))
+        p0 = np.asarray(mj.contact_frame(robot, q0)[0][0])
+        p1 = np.asarray(mj.contact_frame(robot, final.q)[0][0])
+        moved = np.max(np.abs(np.asarray(final.q - q0)))
+    assert np.linalg.norm(p1 - p0) < 1e-4
+    assert moved > 1e-3  # it did move
+    assert wrenches.shape == (20, robot.nc)
+
+
+def test_jit_vmap_no_recompile(robots):
+    robot = robots["planar_leg", "float32"]
+    q, qd, tau = random_states(robot, 4, seed=6)
+    f = _batched(robot)
+    f(q, qd, tau)
+    size = f._cache_size()
+    out1 = f(q + 0.01, qd * 2, tau * 0.5)
+    assert f._cache_size() == size
+    assert out1[1].qdd.shape == (4, robot.nv) and out1[1].qdd.dtype == jnp.float32
+    assert out1[1].wrench.shape == (4, robot.nc)
+    # The unbatched public function also compiles once for new values.
+    from mppi_jax.dynamics import _contact_dynamics
+
+    mj.contact_dynamics(robot, q[0], qd[0], tau[0])
+    size = _contact_dynamics._cache_size()
+    mj.contact_dynamics(robot, q[1], qd[1], tau[1])
+    assert _contact_dynamics._cache_size() == size
+    s = _rigid_body_terms._cache_size()
+    mj.rigid_body_terms(robot, q[1], qd[1])
+    mj.rigid_body_terms(robot, q[2], qd[2])
+    assert _rigid_body_terms._cache_size() <= s + 1
+
+
+def test_bad_input(robots):
+    robot = robots["planar_leg", "float32"]
+    q, qd, tau = (np.asarray(x[0]) for x in random_states(robot, 1))
+    with pytest.raises(ValueError, match=r"q has shape \(4,\).*needs \(5,\)"):
+        mj.contact_dynamics(robot, q[:4], qd, tau)
+    with pytest.raises(ValueError, match="tau has shape"):
+        mj.contact_dynamics(robot, q, qd, np.zeros(5))
+    with pytest.raises(ValueError, match="jax.vmap"):
+        mj.contact_dynamics(robot, np.stack([q, q]), qd, tau)
+    bad = qd.copy()
+    bad[2] = np.nan
+    with pytest.raises(ValueError, match=r"qd has non-finite entries at indices \[2\]"):
+        mj.contact_dynamics(robot, q, bad, tau)
+    with pytest.raises(ValueError, match="non-finite"):
+        mj.validate_state(robot, np.full(robot.nq, np.inf), qd)
+
+
+def test_nan_under_jit_is_flagged(robots):
+    robot = robots["planar_leg", "float32"]
+    q, qd, tau = random_states(robot, 2, seed=7)
+    q[1, 3] = np.nan
+    _, out = _eval(robot, "float32", q, qd, tau)
+    assert out.ok[0] and not out.ok[1]

@@ -1,0 +1,73 @@
+"""The shipped MJCF models: they load, state what they claim, and a standing foot holds still."""
+
+import math
+
+import mujoco
+import numpy as np
+import pytest
+from conftest import MODELS
+
+import mppi_jax as mj
+
+
+@pytest.mark.parametrize("name", MODELS)
+def test_model_facts(robots, name):
+    robot = robots[name, "float32"]
+    m = robot.mj_model
+    assert mj.model_path(name).is_file()
+    assert math.isclose(mujoco.mj_getTotalmass(m), 9.0)
+    # Radians: the knee's range is 0..2.6 rad (in degrees it would be a tiny range).
+    np.testing.assert_allclose(m.joint("knee").range, [0.0, 2.6])
+    assert robot.nu == 3 and robot.actuated_dofs == tuple(range(robot.nv - 3, robot.nv))
+    assert robot.base_dofs == tuple(range(robot.nv - 3))
+    assert robot.contact_rows == ((0, 2, 4),)  # fx, fz, my: the planar flat foot
+    assert robot.contact_full_rank
+    np.testing.assert_allclose(robot.sole, (-0.05, 0.15), atol=1e-12)
+    np.testing.assert_allclose(robot.tau_limits[:, 1], [80, 80, 40])
+    # The stance keyframe puts the sole on the floor.
+    d = mujoco.MjData(m)
+    mujoco.mj_resetDataKeyframe(m, d, 0)
+    mujoco.mj_forward(m, d)
+    for s in ("foot", "heel", "toe"):
+        assert abs(d.site(s).xpos[2]) < 1e-4
+
+
+@pytest.mark.parametrize("name", MODELS)
+def test_standing_foot_holds(robots, name):
+    """Under a PD stance law MuJoCo's contact keeps the foot from slipping or sinking."""
+    robot = robots[name, "float32"]
+    m = robot.mj_model
+    d = mujoco.MjData(m)
+    mujoco.mj_resetDataKeyframe(m, d, 0)
+    mujoco.mj_forward(m, d)
+    act = list(robot.actuated_dofs)
+    p0 = d.site("foot").xpos.copy()
+    for _ in range(2000):  # 2 s
+        d.ctrl[:] = 300 * (robot.q0[act] - d.qpos[act]) - 20 * d.qvel[act]
+        mujoco.mj_step(m, d)
+    slip = abs(d.site("foot").xpos[0] - p0[0])
+    sink = -min(d.site("heel").xpos[2], d.site("toe").xpos[2])
+    assert slip < 1e-4 and sink < 1e-4, (slip, sink)
+    assert d.ncon >= 2
+
+
+def test_missing_parts_are_named(tmp_path):
+    good = mj.model_path("planar_leg").read_text()
+    cases = {
+        "no_site": (good.replace('<site name="foot"', '<site name="sole_c"'), "no site 'foot'"),
+        "no_key": (good.replace('name="stance"', 'name="other"'), "no keyframe 'stance'"),
+        "no_act": (
+            good[: good.index("<actuator>")] + good[good.index("</actuator>") + 11 :],
+            "no actuators",
+        ),
+        "no_heel": (good.replace('<site name="heel"', '<site name="h"'), "no site 'heel'"),
+    }
+    for key, (xml, msg) in cases.items():
+        p = tmp_path / f"{key}.xml"
+        p.write_text(xml)
+        with pytest.raises(ValueError, match=msg):
+            mj.load_robot(p)
+    with pytest.raises(FileNotFoundError, match="planar_leg_free"):
+        mj.load_robot("no_such_robot")
+    with pytest.raises(ValueError, match="choose from"):
+        mj.load_robot("planar_leg", contact_rows=(("fq",),))
