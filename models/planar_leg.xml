@@ -6,11 +6,13 @@
   (hip, knee, ankle), each driven by a torque motor. All units SI; angles in radians.
 
   Masses and inertias (uniform solids, inertia stated about each body's CoM):
-    base   6.0 kg  box 0.20 x 0.12 x 0.10 m
+    base   6.0 kg  pelvis and torso, CoM at the hip axis; inertia of a 0.20 x 0.12 x 0.40 m block
     thigh  1.5 kg  capsule r 0.035, length 0.35 m   (iyy = m l^2 / 12 + m r^2 / 4)
     shank  1.0 kg  capsule r 0.030, length 0.35 m
     foot   0.5 kg  box 0.20 x 0.08 x 0.05 m  (sole from heel x=-0.05 to toe x=+0.15 of the ankle)
-  Total 9.0 kg. Motors: hip and knee 80 N m, ankle 40 N m (a small electric leg with gearing);
+  Total 9.0 kg. The knee stops at 0.2 rad short of full extension (as most legged robots
+  do): at the straight, singular knee the base's vertical motion is not controllable.
+  Motors: hip and knee 80 N m, ankle 40 N m (a small electric leg with gearing);
   rotor armature 0.01 kg m^2 on each hinge.
 
   Contact frame: site "foot" on the sole directly under the ankle; "heel" and "toe" sites
@@ -37,7 +39,7 @@
     <body name="base" pos="0 0 0.66428">
       <joint name="base_x" type="slide" axis="1 0 0" armature="0"/>
       <joint name="base_z" type="slide" axis="0 0 1" armature="0"/>
-      <inertial pos="0 0 0" mass="6.0" diaginertia="0.0122 0.0250 0.0272"/>
+      <inertial pos="0 0 0" mass="6.0" diaginertia="0.0872 0.1000 0.0272"/>
       <geom type="box" size="0.10 0.06 0.05" rgba="0.3 0.4 0.8 1"/>
       <site name="base" pos="0 0 0" size="0.01"/>
       <body name="thigh" pos="0 0 0">
@@ -45,7 +47,7 @@
         <inertial pos="0 0 -0.175" mass="1.5" diaginertia="0.01577 0.01577 0.00092"/>
         <geom type="capsule" fromto="0 0 0 0 0 -0.35" size="0.035"/>
         <body name="shank" pos="0 0 -0.35">
-          <joint name="knee" type="hinge" axis="0 1 0" range="0 2.6"/>
+          <joint name="knee" type="hinge" axis="0 1 0" range="0.2 2.6"/>
           <inertial pos="0 0 -0.175" mass="1.0" diaginertia="0.01043 0.01043 0.00045"/>
           <geom type="capsule" fromto="0 0 0 0 0 -0.35" size="0.03"/>
           <body name="foot" pos="0 0 -0.35">

@@ -74,12 +74,16 @@ class RigidBodyTerms(NamedTuple):
       h: ``qfrc_bias - qfrc_passive`` (Coriolis, centrifugal, gravity, springs, damping), ``(nv,)``.
       Jc: stacked contact Jacobian, ``(nc, nv)``; rows as ``Robot.contact_rows``.
       Jcdot_qd: ``d/dt(Jc) qd``, ``(nc,)``: the contact-frame acceleration when ``qdd = 0``.
+      com: whole-body centre of mass, world ``(3,)`` [m].
+      com_vel: its velocity ``(3,)`` [m/s].
     """
 
     M: jax.Array
     h: jax.Array
     Jc: jax.Array
     Jcdot_qd: jax.Array
+    com: jax.Array
+    com_vel: jax.Array
 
 
 class ContactDynamics(NamedTuple):
@@ -91,11 +95,16 @@ class ContactDynamics(NamedTuple):
         frame's origin, rows as ``Robot.contact_rows`` (planar leg: fx [N], fz [N], my [N m]).
       ok: scalar bool, true iff every output is finite. A jitted caller that cannot raise
         checks this instead.
+      com, com_vel: whole-body centre of mass and its velocity at the input state, ``(3,)``.
+      frames: per contact site ``(position (3,), rotation (3, 3))`` at the input state.
     """
 
     qdd: jax.Array
     wrench: jax.Array
     ok: jax.Array
+    com: jax.Array
+    com_vel: jax.Array
+    frames: tuple
 
 
 def _site_rows(robot: Robot, m: mjx.Model, d: mjx.Data) -> jax.Array:
@@ -121,10 +130,11 @@ def _terms_and_data(robot: Robot, q: jax.Array, qd: jax.Array):
     def kin(q_):
         d = _position_data(robot, q_)
         Jc = _site_rows(robot, m, d)
-        return Jc @ qd, (d, Jc)
+        return (Jc @ qd, d.subtree_com[0]), (d, Jc)
 
-    # One pass gives the kinematics, Jc and (the tangent of Jc(q) qd along qd) Jcdot qd exactly.
-    _, Jcdot_qd, (d, Jc) = jax.jvp(kin, (q,), (qd,), has_aux=True)
+    # One pass gives the kinematics and Jc; the tangent along qd gives Jcdot qd exactly
+    # (the derivative of q -> Jc(q) qd along qd) and the centre-of-mass velocity.
+    _, (Jcdot_qd, com_vel), (d, Jc) = jax.jvp(kin, (q,), (qd,), has_aux=True)
     d = mjx.crb(m, d.replace(qvel=qd))
     M = mjx.full_m(m, d)
     d = mjx.com_vel(m, d)
@@ -132,7 +142,10 @@ def _terms_and_data(robot: Robot, q: jax.Array, qd: jax.Array):
     h = d.qfrc_bias
     if robot.has_passive:
         h = h - mjx.passive(m, d).qfrc_passive
-    return RigidBodyTerms(M=M, h=h, Jc=Jc, Jcdot_qd=Jcdot_qd), d
+    terms = RigidBodyTerms(
+        M=M, h=h, Jc=Jc, Jcdot_qd=Jcdot_qd, com=d.subtree_com[0], com_vel=com_vel
+    )
+    return terms, d
 
 
 def _check(robot: Robot, q=None, qd=None, tau=None) -> None:
@@ -181,8 +194,8 @@ def rigid_body_terms(robot: Robot, q: jax.Array, qd: jax.Array) -> RigidBodyTerm
     return _rigid_body_terms(robot, q, qd)
 
 
-def _solve_contact(robot: Robot, terms: RigidBodyTerms, qd, tau, contact_damping):
-    M, h, Jc, Jcdot_qd = terms
+def _solve_contact(robot: Robot, terms: RigidBodyTerms, frames, qd, tau, contact_damping):
+    M, h, Jc, Jcdot_qd = terms.M, terms.h, terms.Jc, terms.Jcdot_qd
     L = jsl.cho_factor(M, lower=True)
     f = jnp.asarray(robot.B, M.dtype) @ tau - h
     # One triangular solve pair for both right-hand sides: M^-1 [Jc^T, f].
@@ -201,13 +214,16 @@ def _solve_contact(robot: Robot, terms: RigidBodyTerms, qd, tau, contact_damping
         lam = -(V * winv) @ (V.T @ b)
     qdd = qdd_free + MinvJt @ lam
     ok = jnp.all(jnp.isfinite(qdd)) & jnp.all(jnp.isfinite(lam))
-    return ContactDynamics(qdd=qdd, wrench=lam, ok=ok)
+    return ContactDynamics(
+        qdd=qdd, wrench=lam, ok=ok, com=terms.com, com_vel=terms.com_vel, frames=frames
+    )
 
 
 @jax.jit
 def _contact_dynamics(robot, q, qd, tau, contact_damping):
-    terms = _rigid_body_terms(robot, q, qd)
-    return _solve_contact(robot, terms, qd, tau, contact_damping)
+    terms, d = _terms_and_data(robot, q, qd)
+    frames = tuple((d.site_xpos[s], d.site_xmat[s]) for s in robot.contact_sites)
+    return _solve_contact(robot, terms, frames, qd, tau, contact_damping)
 
 
 def contact_dynamics(

@@ -76,6 +76,9 @@ __all__ = [
 #: The allowed values of :attr:`MPPIConfig.weighting`.
 WEIGHTINGS = ("trajectory", "per_step")
 
+#: The allowed values of :attr:`MPPIConfig.temperature_scale`.
+TEMPERATURE_SCALES = ("absolute", "relative")
+
 
 def _positive_int(name: str, value: Any) -> int:
     if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
@@ -114,6 +117,11 @@ class MPPIConfig:
         start), also shift every optimizer-state leaf of shape ``(T, nu)`` (e.g. a momentum
         trace, Adam's moments) the same way, so that it stays aligned in time with the mean.
         Other leaves (counters, ...) are left as they are. No effect without an optimizer.
+      temperature_scale: ``"absolute"``: ``lambda`` is in cost units. ``"relative"``: the
+        effective temperature is ``lambda * (median_n S_n - min_n S_n)``, so ``lambda`` is
+        dimensionless and the weights keep the same spread as the cost scale changes during
+        a task (a far goal gives costs of thousands, a reached one of ones). Only
+        "trajectory" uses it.
 
     Raises:
       ValueError: if ``num_samples``, ``horizon`` or ``nu`` is not a positive int (bools are
@@ -127,6 +135,7 @@ class MPPIConfig:
     weighting: str = "trajectory"
     optimizer: optax.GradientTransformation | None = None
     shift_opt_state: bool = True
+    temperature_scale: str = "absolute"
 
     def __post_init__(self):
         for name in ("num_samples", "horizon", "nu"):
@@ -151,6 +160,11 @@ class MPPIConfig:
                     f"optimizer={opt!r} is not hashable, so the config cannot be a static jit "
                     f"argument: pass an optax.GradientTransformation (a NamedTuple of functions)."
                 ) from err
+        if self.temperature_scale not in TEMPERATURE_SCALES:
+            raise ValueError(
+                f"temperature_scale={self.temperature_scale!r} is not supported: use one of "
+                f"{list(TEMPERATURE_SCALES)}."
+            )
         if not isinstance(self.shift_opt_state, (bool, np.bool_)):
             raise ValueError(
                 f"shift_opt_state={self.shift_opt_state!r} is not a bool: pass True or False."
@@ -305,7 +319,13 @@ def _weights(config: MPPIConfig, params: MPPIParams, step_costs, extra_cost=None
         if extra_cost is not None:
             total = total + extra_cost
         finite = jnp.isfinite(total)
-        w = _masked_softmin(total, finite, params.temperature)
+        lam = params.temperature
+        if config.temperature_scale == "relative":
+            spread = jnp.nanmedian(jnp.where(finite, total, jnp.nan)) - jnp.min(
+                jnp.where(finite, total, jnp.inf)
+            )
+            lam = lam * jnp.where(jnp.isfinite(spread) & (spread > 0), spread, 1.0)
+        w = _masked_softmin(total, finite, lam)
     else:  # "per_step"
         cum = jnp.cumsum(step_costs, axis=1)  # (N, T): cost up to and including step k
         total = cum[:, -1]

@@ -16,8 +16,8 @@ def test_model_facts(robots, name):
     m = robot.mj_model
     assert mj.model_path(name).is_file()
     assert math.isclose(mujoco.mj_getTotalmass(m), 9.0)
-    # Radians: the knee's range is 0..2.6 rad (in degrees it would be a tiny range).
-    np.testing.assert_allclose(m.joint("knee").range, [0.0, 2.6])
+    # Radians: the knee range is 0.2..2.6 rad (read as degrees it would be tiny).
+    np.testing.assert_allclose(m.joint("knee").range, [0.2, 2.6])
     assert robot.nu == 3 and robot.actuated_dofs == tuple(range(robot.nv - 3, robot.nv))
     assert robot.base_dofs == tuple(range(robot.nv - 3))
     assert robot.contact_rows == ((0, 2, 4),)  # fx, fz, my: the planar flat foot

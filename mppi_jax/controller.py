@@ -1,0 +1,404 @@
+"""Whole-body MPPI controller of a planar legged robot: the seed's framework, end to end.
+
+One control tick (200 Hz by default)::
+
+    (q, qd) --> tau_ff = static holding torque at q              (one solve, Eq 3 statics)
+             --> MPPI over torque corrections u (T, nu):
+                   samples u + eps, eps ~ N(0, (sigma * tau_max)^2)
+                   rollout: T steps of the contact-consistent dynamics (Eq 3) with
+                            tau_k = tau_ff + u_k, one lax.scan per sample, vmapped over N
+                   cost: goal + goal-seeking velocity + pitch + ZMP (Eq 2) + contact validity
+                 --> tau* = tau_ff + u_0,   (q_des, qd_des) = Eq 3 step of (q, qd) under tau*
+    plant: tau = tau* + Kp (q_des - q) - Kd qd                     (Eq 4, control.py)
+
+Choices the poster leaves open, and why (see README):
+  - ``sigma`` is a fraction of each actuator's torque limit (0.05 -> 4 N m at an 80 N m
+    joint), so one value fits joints of different strength.
+  - MPPI samples a correction about the static holding torque at the measured state, so the
+    mean does not have to re-learn gravity compensation every time the pose changes.
+  - The cost has a goal-seeking velocity term and a heavier terminal step: with T = 5 steps
+    (25 ms) a torque changes the base velocity far more than its position, so without it
+    the samples are barely ranked and the closed loop drifts (the issue's warning).
+  - ``q_des`` is the model's predicted state one control step ahead.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+
+from mppi_jax import cost as C
+from mppi_jax import mppi
+from mppi_jax.contact import contact_quantities, support_distance
+from mppi_jax.dynamics import State, _contact_frame, _static_torques, step
+from mppi_jax.robot import Robot
+
+__all__ = [
+    "PlanarBase",
+    "ControllerConfig",
+    "ControllerParams",
+    "ControllerState",
+    "ControlOutput",
+    "Controller",
+    "make_controller",
+    "planar_base",
+]
+
+
+class PlanarBase(NamedTuple):
+    """Where the floating base of a planar robot sits in its coordinates (static).
+
+    Attributes:
+      x, z: dof indices of the base slide joints along world x and z.
+      pitch: dof index of the base pitch hinge, or -1 if the pitch is held.
+      origin: world (x, z) of the base body when its slides are at zero.
+    """
+
+    x: int
+    z: int
+    pitch: int
+    origin: tuple[float, float]
+
+
+def planar_base(robot: Robot) -> PlanarBase:
+    """Finds the base slide (x, z) and optional pitch hinge among the unactuated dofs.
+
+    Raises:
+      ValueError: if the model's base is not a planar x-z slide pair (with optional pitch).
+    """
+    m = robot.mj_model
+    found = {}
+    for dof in robot.base_dofs:
+        j = int(m.dof_jntid[dof])
+        axis = np.round(m.jnt_axis[j], 9)
+        kind = int(m.jnt_type[j])
+        if kind == int(mujoco.mjtJoint.mjJNT_SLIDE) and np.allclose(axis, [1, 0, 0]):
+            found["x"] = dof
+        elif kind == int(mujoco.mjtJoint.mjJNT_SLIDE) and np.allclose(axis, [0, 0, 1]):
+            found["z"] = dof
+        elif kind == int(mujoco.mjtJoint.mjJNT_HINGE) and np.allclose(axis, [0, 1, 0]):
+            found["pitch"] = dof
+    if "x" not in found or "z" not in found:
+        raise ValueError(
+            f"{robot.name}: the planar tasks need base slide joints along world x and z "
+            f"among the unactuated dofs {robot.base_dofs}; found {sorted(found)}."
+        )
+    d = mujoco.MjData(m)
+    mujoco.mj_kinematics(m, d)  # qpos0: slides at zero
+    body = int(m.jnt_bodyid[m.dof_jntid[found["x"]]])
+    return PlanarBase(
+        x=found["x"],
+        z=found["z"],
+        pitch=found.get("pitch", -1),
+        origin=(float(d.xpos[body][0]), float(d.xpos[body][2])),
+    )
+
+
+@dataclasses.dataclass(frozen=True)
+class ControllerConfig:
+    """Static configuration (each distinct value compiles once).
+
+    Attributes:
+      num_samples: MPPI samples ``N`` (seed: 100).
+      horizon: MPPI horizon ``T`` in control steps (seed: 5).
+      dt: control period and model step [s] (seed: 0.005).
+      weighting: ``"trajectory"`` (default: one weight per sample from its whole cost, which
+        ranks samples by where they end up; the terminal term needs it) or ``"per_step"``
+        (the poster's Eq 1 literally).
+      zmp_penalty: ``"smooth"`` (default) or ``"indicator"`` (the poster's Eq 2 literally).
+    """
+
+    num_samples: int = 100
+    horizon: int = 5
+    dt: float = 0.005
+    weighting: str = "trajectory"
+    zmp_penalty: str = "smooth"
+
+    def __post_init__(self):
+        if not (isinstance(self.dt, (int, float)) and np.isfinite(self.dt) and self.dt > 0):
+            raise ValueError(f"dt={self.dt!r} must be a finite number > 0 [s], e.g. 0.005.")
+        if self.zmp_penalty not in C.ZMP_PENALTIES:
+            raise ValueError(
+                f"zmp_penalty={self.zmp_penalty!r}: choose one of {list(C.ZMP_PENALTIES)}."
+            )
+        self.mppi(3)  # validates N, T and weighting
+
+    def mppi(self, nu: int) -> mppi.MPPIConfig:
+        """The MPPI configuration for ``nu`` controls."""
+        return mppi.MPPIConfig(
+            num_samples=self.num_samples,
+            horizon=self.horizon,
+            nu=nu,
+            weighting=self.weighting,
+            temperature_scale="relative",
+        )
+
+
+class ControllerParams(NamedTuple):
+    """Traced parameters: new values do not recompile.
+
+    Attributes:
+      goal: base goal, world ``(x, z)`` [m].
+      sigma: noise std as a fraction of each actuator's torque limit, ``(nu,)``.
+      temperature: MPPI ``lambda``, relative to the spread of the sample costs (the
+        effective temperature is ``lambda * (median S - min S)``).
+      kp: Eq 4 proportional gains ``(nu,)`` [N m/rad].
+      kd: Eq 4 damping gains ``(nu,)`` [N m s/rad].
+      weights: :class:`mppi_jax.cost.CostWeights`.
+    """
+
+    goal: jax.Array
+    sigma: jax.Array
+    temperature: jax.Array
+    kp: jax.Array
+    kd: jax.Array
+    weights: C.CostWeights
+
+
+class ControllerState(NamedTuple):
+    """Controller state carried between ticks.
+
+    Attributes:
+      mppi: the MPPI state (mean torque corrections ``(T, nu)`` and key).
+      last_q, last_qd: the last finite measured state (the fallback for a NaN measurement).
+    """
+
+    mppi: mppi.MPPIState
+    last_q: jax.Array
+    last_qd: jax.Array
+
+
+class ControlOutput(NamedTuple):
+    """One tick's command and diagnostics.
+
+    Attributes:
+      tau_star: MPPI feedforward torque ``(nu,)`` [N m].
+      q_des, qd_des: the model's predicted state one step ahead (targets of Eq 4).
+      ok: the measured state was finite (if not, the last finite one was used: the command
+        is still finite, and this flag says it is a fallback).
+      best_cost, mean_cost, ess: MPPI diagnostics.
+      cost_spread: standard deviation of the sample costs (compare with the temperature).
+      zmp_violation: fraction of samples whose ZMP left the support region at some step.
+      pred_zmp: ZMP of the commanded step in the foot frame [m].
+      pred_fz: normal force of the commanded step [N].
+    """
+
+    tau_star: jax.Array
+    q_des: jax.Array
+    qd_des: jax.Array
+    ok: jax.Array
+    best_cost: jax.Array
+    mean_cost: jax.Array
+    ess: jax.Array
+    cost_spread: jax.Array
+    zmp_violation: jax.Array
+    pred_zmp: jax.Array
+    pred_fz: jax.Array
+
+
+class Controller(NamedTuple):
+    """A controller bound to a robot: ``init`` and a jitted ``step``.
+
+    Attributes:
+      robot, config, base: what it was made from.
+      init: ``init(params, q, key) -> ControllerState``.
+      step: jitted ``step(params, state, q, qd) -> (ControlOutput, ControllerState)``.
+      make_params: builds validated :class:`ControllerParams` (see :func:`make_params`).
+    """
+
+    robot: Robot
+    config: ControllerConfig
+    base: PlanarBase
+    init: object
+    step: object
+    make_params: object
+
+
+def _base_coords(base: PlanarBase, q, qd):
+    p = jnp.stack([q[base.x] + base.origin[0], q[base.z] + base.origin[1]])
+    v = jnp.stack([qd[base.x], qd[base.z]])
+    pitch = q[base.pitch] if base.pitch >= 0 else jnp.zeros((), q.dtype)
+    pitch_rate = qd[base.pitch] if base.pitch >= 0 else jnp.zeros((), q.dtype)
+    return p, v, pitch, pitch_rate
+
+
+def make_controller(robot: Robot, config: ControllerConfig | None = None) -> Controller:
+    """Builds the whole-body MPPI controller of a planar legged robot.
+
+    Args:
+      robot: the robot (a planar base; see :func:`planar_base`).
+      config: static configuration; defaults to the seed's N=100, T=5, dt=0.005.
+
+    Returns:
+      A :class:`Controller`.
+    """
+    config = config or ControllerConfig()
+    base = planar_base(robot)
+    mcfg = config.mppi(robot.nu)
+    dt = config.dt
+    tau_max = np.max(np.abs(robot.tau_limits), axis=1)
+    m = robot.mj_model
+    jnt = m.dof_jntid
+    q_lo = np.where(m.jnt_limited[jnt], m.jnt_range[jnt, 0], -np.inf)
+    q_hi = np.where(m.jnt_limited[jnt], m.jnt_range[jnt, 1], np.inf)
+    zmp_term = C.zmp_smooth if config.zmp_penalty == "smooth" else C.zmp_indicator
+    # The capture-point criterion holds when the ground is the only support; a rail that holds
+    # the base pitch also carries moments, so there the ZMP is not tied to the CoM motion.
+    use_capture = base.pitch >= 0
+    T = config.horizon
+
+    def stage_cost(params, x, tau, out, frames, k):
+        w = params.weights
+        p, v, pitch, pitch_rate = _base_coords(base, x.q, x.qd)
+        cq = contact_quantities(robot, out.wrench, frames)
+        track = (
+            w.goal * C.goal_error(p, params.goal)
+            + w.velocity * C.velocity_error(p, v, params.goal, w.approach_gain, w.max_speed)
+            + w.pitch * (jnp.square(pitch) + 0.01 * jnp.square(pitch_rate))
+        )
+        track = track * jnp.where(k == T - 1, w.terminal, 1.0)
+        if use_capture:
+            p0, R0 = frames[0]
+            xi = C.capture_point(out.com, out.com_vel, p0[2])
+            xi_local = (R0.T @ jnp.stack([xi - p0[0], 0.0 * xi, 0.0 * xi]))[0]
+            balance = w.capture * C.zmp_smooth(support_distance(robot, xi_local), w.capture_margin)
+        else:
+            balance = 0.0
+        validity = (
+            balance
+            + w.zmp * zmp_term(cq.support_distance, w.zmp_margin)
+            + w.unilateral * C.unilateral(cq.normal_force, w.fz_min)
+            + w.friction * C.friction_cone(cq.friction_ratio, w.mu)
+            + w.limits * C.joint_limits(x.q, q_lo, q_hi, w.limit_margin)
+        )
+        return track + validity, cq.support_distance > 0
+
+    def rollout(ctx, u):
+        params, x0, tau_ff, frames = ctx
+        lo = jnp.asarray(robot.tau_limits[:, 0], u.dtype)
+        hi = jnp.asarray(robot.tau_limits[:, 1], u.dtype)
+
+        def body(x, inp):
+            u_k, k = inp
+            tau = jnp.clip(tau_ff + u_k, lo, hi)
+            x1, out = step(robot, x, tau, dt)
+            c, bad = stage_cost(params, x1, tau, out, frames, k)
+            c = c + params.weights.effort * C.effort(u_k)
+            return x1, (c, bad)
+
+        _, (c, bad) = jax.lax.scan(body, x0, (u, jnp.arange(T)))
+        return c, jnp.any(bad)
+
+    def _step(params: ControllerParams, state: ControllerState, q, qd):
+        ok = jnp.all(jnp.isfinite(q)) & jnp.all(jnp.isfinite(qd))
+        q = jnp.where(ok, q, state.last_q)
+        qd = jnp.where(ok, qd, state.last_qd)
+        x0 = State(q, qd)
+        tau_ff, _ = _static_torques(robot, q)
+        frames = _contact_frame(robot, q)
+        lim = jnp.asarray(robot.tau_limits, q.dtype)
+        mp = mppi.MPPIParams(
+            sigma=params.sigma * jnp.asarray(tau_max, q.dtype),
+            temperature=params.temperature,
+            control_cost=jnp.zeros((), q.dtype),
+            u_min=lim[:, 0] - tau_ff,
+            u_max=lim[:, 1] - tau_ff,
+        )
+        ctx = (params, x0, tau_ff, frames)
+        # Re-express the warm-started corrections within the current limits.
+        ms = state.mppi._replace(mean=jnp.clip(state.mppi.mean, mp.u_min, mp.u_max))
+        u0, ms, info = mppi.step(mcfg, mp, ms, rollout, ctx)
+        tau_star = jnp.clip(tau_ff + u0, lim[:, 0], lim[:, 1])
+        x1, out = step(robot, x0, tau_star, dt)
+        cq = contact_quantities(robot, out.wrench, frames)
+        result = ControlOutput(
+            tau_star=tau_star,
+            q_des=x1.q,
+            qd_des=x1.qd,
+            ok=ok,
+            best_cost=info.best_cost,
+            mean_cost=info.mean_cost,
+            ess=info.ess,
+            cost_spread=jnp.std(jnp.where(jnp.isfinite(info.costs), info.costs, 0.0)),
+            zmp_violation=jnp.mean(info.aux.astype(q.dtype)),
+            pred_zmp=cq.zmp_local[0],
+            pred_fz=cq.normal_force,
+        )
+        return result, ControllerState(mppi=ms, last_q=q, last_qd=qd)
+
+    step_jit = jax.jit(_step)
+
+    def init(params: ControllerParams, q, key) -> ControllerState:
+        """Initial state: zero corrections about the holding torque, at position ``q``."""
+        q = jnp.asarray(q, robot.dtype)
+        if q.shape != (robot.nq,) or not np.all(np.isfinite(np.asarray(q))):
+            raise ValueError(f"initial q must be finite with shape ({robot.nq},); got {q}.")
+        ms = mppi.init(mcfg, jnp.zeros((T, robot.nu), robot.dtype), key)
+        return ControllerState(mppi=ms, last_q=q, last_qd=jnp.zeros(robot.nv, robot.dtype))
+
+    return Controller(
+        robot=robot,
+        config=config,
+        base=base,
+        init=init,
+        step=step_jit,
+        make_params=lambda **kw: make_params(robot, **kw),
+    )
+
+
+def make_params(
+    robot: Robot,
+    goal,
+    sigma=0.05,
+    temperature=0.5,
+    kp=(30.0, 30.0, 15.0),
+    kd=(1.0, 1.0, 0.5),
+    weights: C.CostWeights | None = None,
+) -> ControllerParams:
+    """Builds validated :class:`ControllerParams`.
+
+    Args:
+      robot: the robot.
+      goal: base goal world ``(x, z)`` [m].
+      sigma: noise std as a fraction of each torque limit, scalar or ``(nu,)``, > 0.
+      temperature: MPPI lambda, > 0.
+      kp: Eq 4 proportional gains, scalar or ``(nu,)``, >= 0 [N m/rad].
+      kd: Eq 4 damping gains, scalar or ``(nu,)``, >= 0 [N m s/rad].
+      weights: cost weights (defaults: :class:`mppi_jax.cost.CostWeights`).
+
+    Raises:
+      ValueError: naming the bad value (wrong goal shape, non-finite or out-of-range values).
+    """
+    dt = robot.dtype
+    goal_a = np.asarray(goal, dtype=float)
+    if goal_a.shape != (2,) or not np.all(np.isfinite(goal_a)):
+        raise ValueError(
+            f"goal={goal!r} must be a finite base position (x, z) in metres, shape (2,); "
+            f"got shape {goal_a.shape}."
+        )
+    vals = {}
+    for name, v, low, strict in (
+        ("sigma", sigma, 0.0, True),
+        ("temperature", temperature, 0.0, True),
+        ("kp", kp, 0.0, False),
+        ("kd", kd, 0.0, False),
+    ):
+        a = np.asarray(v, dtype=float)
+        if not np.all(np.isfinite(a)) or (np.any(a <= low) if strict else np.any(a < low)):
+            rel = ">" if strict else ">="
+            raise ValueError(f"{name}={v!r} must be finite and {rel} {low}.")
+        vals[name] = a
+    w = weights or C.CostWeights()
+    return ControllerParams(
+        goal=jnp.asarray(goal_a, dt),
+        sigma=jnp.broadcast_to(jnp.asarray(vals["sigma"], dt), (robot.nu,)),
+        temperature=jnp.asarray(vals["temperature"], dt),
+        kp=jnp.broadcast_to(jnp.asarray(vals["kp"], dt), (robot.nu,)),
+        kd=jnp.broadcast_to(jnp.asarray(vals["kd"], dt), (robot.nu,)),
+        weights=jax.tree.map(lambda x: jnp.asarray(x, dt), w),
+    )
