@@ -53,13 +53,17 @@ def main():
         tau = jnp.asarray(rng.normal(0, 5.0, (n, r.nu)), jnp.float32)
         f = jax.jit(jax.vmap(lambda q, qd, tau, r=r: mj.contact_dynamics(r, q, qd, tau)))
         c, med, p99 = _time(f, (q, qd, tau), a.calls)
-        print(f"{name + f': Eq 3 dynamics, N={n} batch':44s} {c:9.2f} {med:9.3f} {p99:8.3f}")
+        label = f"{name}: Eq 3 dynamics, N={n} batch"
+        print(f"{label:44s} {c:9.2f} {med:9.3f} {p99:8.3f}")
         ctrl = make_controller(r, ControllerConfig(num_samples=n))
         p = ctrl.make_params(goal=(0.03, 0.63))
         st = ctrl.init(p, r.q0, jax.random.key(0))
         x = (jnp.asarray(r.q0, jnp.float32), jnp.zeros(r.nv, jnp.float32))
-        c, med, p99 = _time(lambda p, st, q, qd: ctrl.step(p, st, q, qd)[0], (p, st, *x), a.calls)
-        print(f"{name + f': controller tick, N={n}, T=5':44s} {c:9.2f} {med:9.3f} {p99:8.3f}")
+        c, med, p99 = _time(
+            lambda p, st, q, qd, c=ctrl: c.step(p, st, q, qd)[0], (p, st, *x), a.calls
+        )
+        label = f"{name}: controller tick, N={n}, T=5"
+        print(f"{label:44s} {c:9.2f} {med:9.3f} {p99:8.3f}")
 
 
 if __name__ == "__main__":
