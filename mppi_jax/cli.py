@@ -102,6 +102,18 @@ def build_parser() -> argparse.ArgumentParser:
         help="MPPI lambda, relative (default: the controller's)",
     )
     r.add_argument("--plant", choices=PLANTS, default="mujoco")
+    r.add_argument(
+        "--weighting",
+        choices=("trajectory", "per_step"),
+        default="trajectory",
+        help="MPPI weights: trajectory (standard) or per_step (the poster's Eq 1) [trajectory]",
+    )
+    r.add_argument(
+        "--zmp",
+        choices=("smooth", "indicator"),
+        default="smooth",
+        help="ZMP cost: smooth distance, or the poster's 1000 * 1[outside] [smooth]",
+    )
     r.add_argument("--out", type=Path, default=Path("out"), help="output folder [out/]")
     r.add_argument("--video", action="store_true", help="also render an mp4 (needs OpenGL)")
     r.add_argument("--seed", type=int, default=0, help="PRNG seed of the controller [0]")
@@ -110,13 +122,17 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 @functools.lru_cache(maxsize=8)
-def build_controller(model: str, samples: int, horizon: int):
+def build_controller(
+    model: str, samples: int, horizon: int, weighting: str = "trajectory", zmp: str = "smooth"
+):
     """Loads the robot and builds its controller (cached: repeated runs compile once).
 
     Args:
       model: shipped model name.
       samples: MPPI samples ``N``.
       horizon: MPPI horizon ``T``.
+      weighting: MPPI weighting (see :class:`mppi_jax.controller.ControllerConfig`).
+      zmp: ZMP penalty variant.
 
     Returns:
       ``(robot, controller)``.
@@ -125,7 +141,10 @@ def build_controller(model: str, samples: int, horizon: int):
     from mppi_jax.robot import load_robot
 
     robot = load_robot(model)
-    controller = make_controller(robot, ControllerConfig(num_samples=samples, horizon=horizon))
+    cfg = ControllerConfig(
+        num_samples=samples, horizon=horizon, weighting=weighting, zmp_penalty=zmp
+    )
+    controller = make_controller(robot, cfg)
     return robot, controller
 
 
@@ -194,7 +213,9 @@ def _run(args, parser) -> int:
     if args.task != "custom" and args.goal is not None:
         parser.error(f"--goal is only used with --task custom (got --task {args.task})")
 
-    robot, controller = build_controller(args.model, args.samples, args.horizon)
+    robot, controller = build_controller(
+        args.model, args.samples, args.horizon, args.weighting, args.zmp
+    )
     stance = sim.base_xz(controller.base, robot.q0)
     goal = task_goal(args.task, stance, args.goal)
     kw = {}
