@@ -67,6 +67,23 @@ def test_missing_parts_are_named(tmp_path):
         p.write_text(xml)
         with pytest.raises(ValueError, match=msg):
             mj.load_robot(p)
+    # A model without the base's x slide loads (the dynamics is general) but the planar
+    # controller names what it lacks.
+    no_x = tmp_path / "no_x.xml"
+    no_x.write_text(
+        good.replace('<joint name="base_x" type="slide" axis="1 0 0" armature="0"/>', "").replace(
+            'qpos="0 0 -0.5 1.0 -0.5"', 'qpos="0 -0.5 1.0 -0.5"'
+        )
+    )
+    from mppi_jax.controller import planar_base
+
+    with pytest.raises(ValueError, match="slide joints along world x and z"):
+        planar_base(mj.load_robot(no_x))
+    # An actuator on a joint that is not there: MuJoCo's compiler names it.
+    no_hip = tmp_path / "no_hip.xml"
+    no_hip.write_text(good.replace('<joint name="hip"', '<joint name="hip_renamed"'))
+    with pytest.raises(ValueError, match="hip"):
+        mj.load_robot(no_hip)
     with pytest.raises(FileNotFoundError, match="planar_leg_free"):
         mj.load_robot("no_such_robot")
     with pytest.raises(ValueError, match="choose from"):
