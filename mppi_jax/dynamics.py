@@ -16,7 +16,9 @@ foot), ``Jc qdd + Jcdot qd = 0``. Eliminating ``lam``::
 the two sign conventions; this form is the one that satisfies the contact condition and
 agrees with MuJoCo's constrained dynamics, see ``tests/test_dynamics.py``.)
 
-``M`` is factorised once by Cholesky and never inverted. ``Lambda_c`` is applied through a
+``M`` is factorised once by Cholesky and never inverted. ``Jcdot qd`` is exact: MJX's
+analytic Jacobian derivative from its velocity pass, or (fallback) the forward-mode
+derivative of ``q -> Jc(q) qd`` along ``qd``. ``Lambda_c`` is applied through a
 Cholesky solve when the contact Jacobian has full row rank, and through an eigenvalue-cut
 pseudo-inverse when it does not (e.g. heel and toe points stacked on one flat foot: 4 rows
 of rank 3), which gives the minimum-norm wrench and no NaN.
@@ -124,26 +126,61 @@ def _position_data(robot: Robot, q: jax.Array) -> mjx.Data:
     return mjx.com_pos(m, d)
 
 
-def _terms_and_data(robot: Robot, q: jax.Array, qd: jax.Array):
+try:  # MJX's analytic Jacobian derivative (from cdof_dot); not in its public namespace.
+    from mujoco.mjx._src.support import jac_dot as _mjx_jac_dot
+except ImportError:  # pragma: no cover - depends on the MJX version
+    _mjx_jac_dot = None
+
+#: How ``Jcdot qd`` is computed: ``"analytic"`` (MJX's ``jac_dot`` from the velocity pass;
+#: 3x faster on the free-pitch leg) or ``"jvp"`` (forward-mode derivative of
+#: ``q -> Jc(q) qd`` along ``qd``). Both are exact; the tests check that they agree.
+JCDOT_METHOD = "analytic" if _mjx_jac_dot is not None else "jvp"
+
+
+def _jcdot_rows(robot: Robot, m: mjx.Model, d: mjx.Data) -> jax.Array:
+    """Stacked ``d/dt Jc`` from MJX (needs com_vel: cvel and cdof_dot)."""
+    rows = []
+    for sid, sel in zip(robot.contact_sites, robot.contact_rows):
+        jacp, jacr = _mjx_jac_dot(m, d, d.site_xpos[sid], int(robot.mj_model.site_bodyid[sid]))
+        rows.append(jnp.concatenate([jacp.T, jacr.T], axis=0)[np.asarray(sel)])
+    return jnp.concatenate(rows, axis=0)
+
+
+def _com_velocity(robot: Robot, d: mjx.Data) -> jax.Array:
+    """Whole-body CoM velocity from the bodies' spatial velocities (needs com_vel)."""
+    m = robot.mj_model
+    root = d.subtree_com[np.asarray(m.body_rootid)]
+    lin = d.cvel[:, 3:] - jnp.cross(d.xipos - root, d.cvel[:, :3])
+    mass = jnp.asarray(m.body_mass, lin.dtype)
+    return mass @ lin / float(np.sum(m.body_mass))
+
+
+def _terms_and_data(robot: Robot, q: jax.Array, qd: jax.Array, method: str | None = None):
     m = robot.model
+    method = method or JCDOT_METHOD
+    if method == "jvp":
 
-    def kin(q_):
-        d = _position_data(robot, q_)
+        def kin(q_):
+            d = _position_data(robot, q_)
+            Jc = _site_rows(robot, m, d)
+            return Jc @ qd, (d, Jc)
+
+        # The tangent of q -> Jc(q) qd along qd is Jcdot qd, exactly.
+        _, Jcdot_qd, (d, Jc) = jax.jvp(kin, (q,), (qd,), has_aux=True)
+    else:
+        d = _position_data(robot, q)
         Jc = _site_rows(robot, m, d)
-        return (Jc @ qd, d.subtree_com[0]), (d, Jc)
-
-    # One pass gives the kinematics and Jc; the tangent along qd gives Jcdot qd exactly
-    # (the derivative of q -> Jc(q) qd along qd) and the centre-of-mass velocity.
-    _, (Jcdot_qd, com_vel), (d, Jc) = jax.jvp(kin, (q,), (qd,), has_aux=True)
     d = mjx.crb(m, d.replace(qvel=qd))
     M = mjx.full_m(m, d)
     d = mjx.com_vel(m, d)
+    if method != "jvp":
+        Jcdot_qd = _jcdot_rows(robot, m, d) @ qd
     d = mjx.rne(m, d)
     h = d.qfrc_bias
     if robot.has_passive:
         h = h - mjx.passive(m, d).qfrc_passive
     terms = RigidBodyTerms(
-        M=M, h=h, Jc=Jc, Jcdot_qd=Jcdot_qd, com=d.subtree_com[0], com_vel=com_vel
+        M=M, h=h, Jc=Jc, Jcdot_qd=Jcdot_qd, com=d.subtree_com[0], com_vel=_com_velocity(robot, d)
     )
     return terms, d
 

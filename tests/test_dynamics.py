@@ -90,6 +90,27 @@ def test_jcdot_matches_finite_difference(robots, name):
         assert _rel(terms.Jcdot_qd[i], ref) < 1e-6
 
 
+@pytest.mark.parametrize("name", MODELS)
+def test_jcdot_methods_agree(robots, name):
+    """The analytic Jcdot qd (MJX's jac_dot) and the jvp of q -> Jc(q) qd agree to rounding,
+    and so do the two ways of getting the CoM velocity (cvel sum vs the jvp of the CoM)."""
+    from mppi_jax.dynamics import _position_data, _terms_and_data
+
+    robot = robots[name, "float64"]
+    q, qd, _ = random_states(robot, 5, seed=8)
+    with jax.enable_x64(True):
+
+        def both(q, qd):
+            a = _terms_and_data(robot, q, qd, "analytic")[0]
+            b = _terms_and_data(robot, q, qd, "jvp")[0]
+            _, com_vel = jax.jvp(lambda x: _position_data(robot, x).subtree_com[0], (q,), (qd,))
+            return a.Jcdot_qd, b.Jcdot_qd, a.com_vel, com_vel
+
+        a, b, va, vb = map(np.asarray, jax.jit(jax.vmap(both))(jnp.asarray(q), jnp.asarray(qd)))
+    assert _rel(a, b) < 1e-12
+    assert _rel(va, vb) < 1e-12
+
+
 @pytest.mark.parametrize("dtype", DTYPES)
 @pytest.mark.parametrize("name", MODELS)
 def test_contact_condition(robots, name, dtype):
