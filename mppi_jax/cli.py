@@ -241,6 +241,13 @@ def _run(args, parser) -> int:
     else:
         log = sim.run_mjx(controller, params, duration=args.duration, key=key)
     summary = sim.summarize(log, robot, goal)
+    closest = None
+    if args.task.startswith("unreachable") or args.task == "custom":
+        from mppi_jax.reach import closest_reachable
+
+        closest, _ = closest_reachable(robot, controller.base, goal)
+        summary["closest_reachable"] = [float(v) for v in closest]
+        summary["final_distance_to_closest"] = float(np.linalg.norm(log.base_pos[-1] - closest))
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -266,6 +273,11 @@ def _run(args, parser) -> int:
     np.savez_compressed(npz, goal=goal, **log._asdict())
 
     print(_table(summary))
+    if closest is not None:
+        print(
+            f"  closest reachable       ({closest[0]:.4f}, {closest[1]:.4f}) m; final base "
+            f"{summary['final_distance_to_closest'] * 1e3:.1f} mm from it"
+        )
     print(f"wrote {png}\nwrote {js}\nwrote {npz} (the episode log)")
     if args.video:
         try:

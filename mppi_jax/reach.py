@@ -1,0 +1,180 @@
+"""The closest base position a planar leg can hold with its foot in place: Task 2's reference.
+
+Independent of the controller and of :mod:`mppi_jax.dynamics`: it uses only MuJoCo's C
+engine (``mj_kinematics``, ``mj_comPos``, ``mj_rne`` for the gravity forces, ``mj_jacSite``).
+
+A pose is *feasible* when
+  - the foot's contact frame is where it stands at the stance keyframe, flat (its pitch 0);
+  - every joint is inside its range (and the base pitch, on the free-pitch leg, is zero: the
+    upright torso the controller's cost asks for);
+  - some torques within the actuator limits hold it still with the stance contact: the
+    equilibrium ``B tau + Jc^T lam = g(q)`` has a solution with the normal force positive,
+    the ZMP ``-my / fz`` inside the sole and ``|fx| <= mu fz``.
+
+The equilibrium has ``nu + nc - rank`` free parameters: none on the free-pitch leg, one on
+the rail leg (whose rail carries a pitch moment). The constraints are linear in the unknowns,
+so along that one direction each gives an interval and the pose is feasible when the
+intervals intersect. The search runs a grid over the hip and knee angles (the ankle follows
+from the flat foot), then refines it around the best feasible pose.
+"""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+
+from mppi_jax.robot import Robot
+
+__all__ = ["closest_reachable", "static_feasible"]
+
+
+def _pose(robot: Robot, base, d, hip_knee, foot0, pitch=0.0):
+    """Position ``q`` with the joint angles given and the foot at ``foot0``, flat."""
+    m = robot.mj_model
+    act = list(robot.actuated_dofs)
+    q = np.zeros(m.nq)
+    if base.pitch >= 0:
+        q[base.pitch] = pitch
+    q[act[0]], q[act[1]] = hip_knee
+    q[act[2]] = -(pitch + hip_knee[0] + hip_knee[1])  # flat foot: the pitches sum to zero
+    d.qpos[:] = q
+    mujoco.mj_kinematics(m, d)
+    sid = robot.contact_sites[0]
+    q[base.x] += foot0[0] - d.site_xpos[sid][0]
+    q[base.z] += foot0[2] - d.site_xpos[sid][2]
+    return q
+
+
+def static_feasible(robot: Robot, q: np.ndarray, mu: float = 1.0) -> bool:
+    """Whether torques within limits hold pose ``q`` still on a flat, planted foot.
+
+    Args:
+      robot: the robot (a planar leg with a fx, fz, my contact frame).
+      q: the pose ``(nq,)``.
+      mu: friction coefficient the foot may use.
+
+    Returns:
+      True if a holding torque exists with fz > 0, the ZMP inside the sole and
+      ``|fx| <= mu fz``.
+    """
+    m = robot.mj_model
+    lo_q = np.where(m.jnt_limited, m.jnt_range[:, 0], -np.inf)
+    hi_q = np.where(m.jnt_limited, m.jnt_range[:, 1], np.inf)
+    if np.any(q < lo_q[m.dof_jntid]) or np.any(q > hi_q[m.dof_jntid]):
+        return False
+    d = mujoco.MjData(m)
+    d.qpos[:] = q
+    mujoco.mj_kinematics(m, d)
+    mujoco.mj_comPos(m, d)
+    g = np.zeros(m.nv)
+    mujoco.mj_rne(m, d, 0, g)  # qd = 0, qdd = 0: the gravity forces
+    sid = robot.contact_sites[0]
+    jacp, jacr = np.zeros((3, m.nv)), np.zeros((3, m.nv))
+    mujoco.mj_jacSite(m, d, jacp, jacr, sid)
+    rows = robot.contact_rows[0]
+    if tuple(rows) != (0, 2, 4):
+        raise ValueError("static_feasible needs a planar contact frame with rows fx, fz, my.")
+    Jc = np.vstack([jacp, jacr])[list(rows)]
+    A = np.hstack([robot.B, Jc.T])  # unknowns x = [tau (nu); fx, fz, my]
+    x0, *_ = np.linalg.lstsq(A, g, rcond=None)
+    if np.linalg.norm(A @ x0 - g) > 1e-8 * max(1.0, np.linalg.norm(g)):
+        return False  # no equilibrium at all
+    _, sv, vt = np.linalg.svd(A)
+    rank = int(np.sum(sv > 1e-10 * sv[0]))
+    N = vt[rank:].T  # null space, (nu + 3, k)
+    nu = robot.nu
+    heel, toe = robot.sole
+    # Linear constraints c @ x <= b.
+    C, b = [], []
+    for i in range(nu):
+        e = np.zeros(nu + 3)
+        e[i] = 1.0
+        C += [e, -e]
+        b += [robot.tau_limits[i, 1], -robot.tau_limits[i, 0]]
+    fx, fz, my = nu, nu + 1, nu + 2
+
+    def row(**coef):
+        r = np.zeros(nu + 3)
+        for k, v in coef.items():
+            r[{"fx": fx, "fz": fz, "my": my}[k]] = v
+        return r
+
+    C += [row(fz=-1.0)]  # fz >= small
+    b += [-1e-6]
+    C += [row(my=1.0, fz=heel)]  # -my/fz >= heel  <=>  my + heel fz <= 0
+    b += [0.0]
+    C += [row(my=-1.0, fz=-toe)]  # -my/fz <= toe  <=>  -my - toe fz <= 0
+    b += [0.0]
+    C += [row(fx=1.0, fz=-mu), row(fx=-1.0, fz=-mu)]
+    b += [0.0, 0.0]
+    C, b = np.asarray(C), np.asarray(b)
+    slack = b - C @ x0
+    if N.shape[1] == 0:
+        return bool(np.all(slack >= -1e-9))
+    if N.shape[1] > 1:
+        raise ValueError("static_feasible handles at most one redundant equilibrium direction.")
+    a = C @ N[:, 0]
+    lo, hi = -np.inf, np.inf
+    for ai, si in zip(a, slack):
+        if abs(ai) < 1e-12:
+            if si < -1e-9:
+                return False
+        elif ai > 0:
+            hi = min(hi, si / ai)
+        else:
+            lo = max(lo, si / ai)
+    return bool(lo <= hi + 1e-12)
+
+
+def closest_reachable(
+    robot: Robot, base, goal, *, mu: float = 1.0, coarse: float = 0.02, fine: float = 0.002
+) -> tuple[np.ndarray, np.ndarray]:
+    """Closest feasible base position (world ``(x, z)``) to ``goal``, and its pose.
+
+    Args:
+      robot: a planar leg (three hinge joints hip, knee, ankle about y, in actuator order).
+      base: its :class:`mppi_jax.controller.PlanarBase`.
+      goal: the base goal world ``(x, z)`` [m].
+      mu: friction coefficient the foot may use.
+      coarse: grid step of the first search over hip and knee angles [rad].
+      fine: grid step of the refinement around the best coarse pose [rad].
+
+    Returns:
+      ``(p, q)``: the base position ``(2,)`` and the pose ``(nq,)``.
+
+    Raises:
+      ValueError: if no feasible pose exists on the grid.
+    """
+    m = robot.mj_model
+    d = mujoco.MjData(m)
+    d.qpos[:] = robot.q0
+    mujoco.mj_kinematics(m, d)
+    foot0 = d.site_xpos[robot.contact_sites[0]].copy()
+    goal = np.asarray(goal, dtype=float)
+    act = list(robot.actuated_dofs)
+    rng = [m.jnt_range[m.dof_jntid[i]] for i in act[:2]]
+
+    def base_p(q):
+        return np.array([q[base.x] + base.origin[0], q[base.z] + base.origin[1]])
+
+    def search(hs, ks):
+        best = (np.inf, None)
+        for h in hs:
+            for k in ks:
+                q = _pose(robot, base, d, (h, k), foot0)
+                dist = np.linalg.norm(base_p(q) - goal)
+                if dist < best[0] and static_feasible(robot, q, mu):
+                    best = (dist, q)
+        return best
+
+    hs = np.arange(rng[0][0], rng[0][1] + 1e-9, coarse)
+    ks = np.arange(rng[1][0], rng[1][1] + 1e-9, coarse)
+    dist, q = search(hs, ks)
+    if q is None:
+        raise ValueError("no statically feasible pose with the foot in place was found.")
+    h0, k0 = q[act[0]], q[act[1]]
+    span = np.arange(-coarse, coarse + 1e-12, fine)
+    hs = np.clip(h0 + span, *rng[0])
+    ks = np.clip(k0 + span, *rng[1])
+    _, q = search(np.unique(hs), np.unique(ks))
+    return base_p(q), q
