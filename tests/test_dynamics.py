@@ -131,6 +131,22 @@ def test_contact_condition(robots, name, dtype):
         assert _rel(lhs, rhs) < 100 * TERMS_RTOL[dtype]
 
 
+def test_contact_damping(robots):
+    """With a Baumgarte gain kd the contact condition becomes Jc qdd + Jcdot qd = -kd Jc qd."""
+    robot = robots["planar_leg", "float64"]
+    q, qd, tau = random_states(robot, 5, seed=9)
+    kd = 7.0
+    with jax.enable_x64(True):
+
+        def f(q, qd, tau):
+            terms = mj.rigid_body_terms(robot, q, qd)
+            out = mj.contact_dynamics(robot, q, qd, tau, contact_damping=kd)
+            return terms.Jc @ out.qdd + terms.Jcdot_qd + kd * (terms.Jc @ qd)
+
+        resid = np.asarray(jax.jit(jax.vmap(f))(*map(jnp.asarray, (q, qd, tau))))
+    assert np.max(np.abs(resid)) < 1e-9
+
+
 def _weld_model(robot, solimp):
     """The same robot with its contact frame welded to a mocap anchor; contacts and limits off."""
     spec = mujoco.MjSpec.from_file(str(mj.model_path(robot.name)))
