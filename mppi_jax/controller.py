@@ -20,6 +20,9 @@ Choices the poster leaves open, and why (see README):
     (25 ms) a torque changes the base velocity far more than its position, so without it
     the samples are barely ranked and the closed loop drifts (the issue's warning).
   - ``q_des`` is the model's predicted state one control step ahead.
+  - Joints resting on a stop are held still in the rollouts (``joint_stops``): the rigid
+    model has no joint limits, and at the edge of the workspace (an unreachable goal) the
+    knee sits on its stop.
 """
 
 from __future__ import annotations
@@ -35,8 +38,19 @@ import numpy as np
 from mppi_jax import cost as C
 from mppi_jax import mppi
 from mppi_jax.contact import contact_quantities, support_distance
-from mppi_jax.dynamics import State, _contact_frame, _static_torques, step
+from mppi_jax.dynamics import (
+    State,
+    _contact_frame,
+    _solve_contact,
+    _static_torques,
+    _terms_and_data,
+    step,
+)
 from mppi_jax.robot import Robot
+
+#: A joint within this distance of a limit at the start of a tick counts as resting on its
+#: stop [rad or m] (MuJoCo's soft limit lets it sit a few mrad past the limit).
+STOP_BAND = 0.01
 
 __all__ = [
     "PlanarBase",
@@ -111,6 +125,11 @@ class ControllerConfig:
         ranks samples by where they end up; the terminal term needs it) or ``"per_step"``
         (the poster's Eq 1 literally).
       zmp_penalty: ``"smooth"`` (default) or ``"indicator"`` (the poster's Eq 2 literally).
+      joint_stops: hold the joints that rest on a stop at the start of a tick (within
+        ``STOP_BAND`` of a limit) still in the rollouts, as extra rows of the contact
+        constraint (active set frozen over the horizon). Without it the rigid model lets a
+        joint pass its stop, predicts motion the plant's stop prevents, and the base wanders
+        along the edge of the workspace. Costs an eigenvalue solve instead of a Cholesky one.
     """
 
     num_samples: int = 100
@@ -118,6 +137,7 @@ class ControllerConfig:
     dt: float = 0.005
     weighting: str = "trajectory"
     zmp_penalty: str = "smooth"
+    joint_stops: bool = True
 
     def __post_init__(self):
         if not (isinstance(self.dt, (int, float)) and np.isfinite(self.dt) and self.dt > 0):
@@ -278,15 +298,44 @@ def make_controller(robot: Robot, config: ControllerConfig | None = None) -> Con
         )
         return track + validity, cq.support_distance > 0
 
+    act = np.asarray(robot.actuated_dofs)
+    a_lo = jnp.asarray(q_lo[act], robot.dtype)
+    a_hi = jnp.asarray(q_hi[act], robot.dtype)
+    stop_rows = np.eye(robot.nv)[act]  # one row per actuated joint
+    # The same robot, solving its (now possibly rank-deficient) constraint by pseudo-inverse.
+    robot_stops = dataclasses.replace(robot, contact_full_rank=False)
+
+    def step_with_stops(x, tau, on_stop):
+        """Eq 3 with the joints flagged in ``on_stop`` held as extra constraint rows.
+
+        A row's "Jcdot qd" entry, qd / dt, stops a joint still moving into its stop within
+        one step.
+        """
+        terms, _ = _terms_and_data(robot, x.q, x.qd)
+        E = jnp.asarray(stop_rows, x.q.dtype) * on_stop[:, None]
+        terms = terms._replace(
+            Jc=jnp.concatenate([terms.Jc, E]),
+            Jcdot_qd=jnp.concatenate([terms.Jcdot_qd, (E @ x.qd) / dt]),
+        )
+        out = _solve_contact(robot_stops, terms, None, x.qd, tau, None)
+        out = out._replace(wrench=out.wrench[: robot.nc])
+        qd = x.qd + dt * out.qdd
+        return State(x.q + dt * qd, qd), out
+
     def rollout(ctx, u):
         params, x0, tau_ff, frames = ctx
+        qa = x0.q[act]
+        on_stop = ((qa <= a_lo + STOP_BAND) | (qa >= a_hi - STOP_BAND)).astype(qa.dtype)
         lo = jnp.asarray(robot.tau_limits[:, 0], u.dtype)
         hi = jnp.asarray(robot.tau_limits[:, 1], u.dtype)
 
         def body(x, inp):
             u_k, k = inp
             tau = jnp.clip(tau_ff + u_k, lo, hi)
-            x1, out = step(robot, x, tau, dt)
+            if config.joint_stops:
+                x1, out = step_with_stops(x, tau, on_stop)
+            else:
+                x1, out = step(robot, x, tau, dt)
             c, bad = stage_cost(params, x1, tau, out, frames, k)
             c = c + params.weights.effort * C.effort(u_k)
             return x1, (c, bad)

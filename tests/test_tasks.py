@@ -6,7 +6,12 @@ the foot's normal force is positive, the ZMP (the plant's measured centre of pre
 inside the sole, and the foot slips less than 1 mm in total. Seed parameters N=100, T=5,
 sigma=0.05, dt=0.005 on both models.
 
-Task 2 (unreachable goals) is not passed yet by this controller: see the README.
+Task 2 (unreachable goal above the fully stretched leg) on the rail leg: contact kept at
+every tick as above, nothing NaN, and the base settles (over the last second) within 1 cm of
+the closest point the leg can hold, found independently by mppi_jax.reach (a search over
+statically balanced poses with the foot planted, from MuJoCo C quantities only; see
+tests/test_reach.py). The other Task 2 cases (goal far ahead; the free-pitch leg) do not pass
+yet: see the README.
 """
 
 import numpy as np
@@ -14,6 +19,7 @@ import pytest
 from conftest import MODELS
 
 from mppi_jax import cli, sim
+from mppi_jax.reach import closest_reachable
 
 
 @pytest.fixture(scope="module", params=MODELS)
@@ -44,3 +50,17 @@ def test_fixed_seed_is_repeatable(reach):
     n = len(again.t)
     np.testing.assert_array_equal(again.q, log.q[:n])
     np.testing.assert_array_equal(again.tau, log.tau[:n])
+
+
+def test_task2_goal_above_rail_leg(robots):
+    robot, controller = cli.build_controller("planar_leg", 100, 5)
+    goal = cli.task_goal("unreachable-up", sim.base_xz(controller.base, robot.q0))
+    closest, _ = closest_reachable(robot, controller.base, goal)
+    log = sim.run_mujoco(controller, controller.make_params(goal=goal), duration=4.0)
+    s = sim.summarize(log, robot, goal)
+    assert not s["any_nan"] and s["all_ok"]
+    assert np.all(log.normal_force > 0) and np.all(log.n_contacts > 0)
+    assert s["total_slip"] < 1e-3 and s["zmp_inside"], s
+    last_second = log.t >= log.t[-1] - 1.0
+    dist = np.linalg.norm(log.base_pos[last_second] - closest, axis=1)
+    assert np.all(dist < 1e-2), dist.max()
