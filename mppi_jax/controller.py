@@ -329,19 +329,30 @@ def make_controller(robot: Robot, config: ControllerConfig | None = None) -> Con
         lo = jnp.asarray(robot.tau_limits[:, 0], u.dtype)
         hi = jnp.asarray(robot.tau_limits[:, 1], u.dtype)
 
-        def body(x, inp):
-            u_k, k = inp
-            tau = jnp.clip(tau_ff + u_k, lo, hi)
-            if config.joint_stops:
-                x1, out = step_with_stops(x, tau, on_stop)
-            else:
-                x1, out = step(robot, x, tau, dt)
-            c, bad = stage_cost(params, x1, tau, out, frames, k)
-            c = c + params.weights.effort * C.effort(u_k)
-            return x1, (c, bad)
+        def scan(with_stops):
+            def body(x, inp):
+                u_k, k = inp
+                tau = jnp.clip(tau_ff + u_k, lo, hi)
+                if with_stops:
+                    x1, out = step_with_stops(x, tau, on_stop)
+                else:
+                    x1, out = step(robot, x, tau, dt)
+                c, bad = stage_cost(params, x1, tau, out, frames, k)
+                c = c + params.weights.effort * C.effort(u_k)
+                return x1, (c, bad)
 
-        _, (c, bad) = jax.lax.scan(body, x0, (u, jnp.arange(T)))
-        return c, jnp.any(bad)
+            def run(u):
+                _, (c, bad) = jax.lax.scan(body, x0, (u, jnp.arange(T)))
+                return c, jnp.any(bad)
+
+            return run
+
+        if not config.joint_stops:
+            return scan(False)(u)
+        # on_stop depends on the tick's start state only (not on the sample), so under the
+        # vmap over samples this stays a real branch: the Cholesky path unless a joint is on
+        # its stop.
+        return jax.lax.cond(jnp.any(on_stop > 0), scan(True), scan(False), u)
 
     def _step(params: ControllerParams, state: ControllerState, q, qd):
         ok = jnp.all(jnp.isfinite(q)) & jnp.all(jnp.isfinite(qd))
