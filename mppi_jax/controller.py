@@ -38,14 +38,7 @@ import numpy as np
 from mppi_jax import cost as C
 from mppi_jax import mppi
 from mppi_jax.contact import contact_quantities, support_distance
-from mppi_jax.dynamics import (
-    State,
-    _contact_frame,
-    _solve_contact,
-    _static_torques,
-    _terms_and_data,
-    step,
-)
+from mppi_jax.dynamics import State, _contact_frame, _static_torques, step
 from mppi_jax.robot import Robot
 
 #: A joint within this distance of a limit at the start of a tick counts as resting on its
@@ -285,7 +278,7 @@ def make_controller(robot: Robot, config: ControllerConfig | None = None) -> Con
         if use_capture:
             p0, R0 = frames[0]
             xi = C.capture_point(out.com, out.com_vel, p0[2])
-            xi_local = (R0.T @ jnp.stack([xi - p0[0], 0.0 * xi, 0.0 * xi]))[0]
+            xi_local = R0[0, 0] * (xi - p0[0])  # along the foot's x axis
             balance = w.capture * C.zmp_smooth(support_distance(robot, xi_local), w.capture_margin)
         else:
             balance = 0.0
@@ -301,31 +294,15 @@ def make_controller(robot: Robot, config: ControllerConfig | None = None) -> Con
     act = np.asarray(robot.actuated_dofs)
     a_lo = jnp.asarray(q_lo[act], robot.dtype)
     a_hi = jnp.asarray(q_hi[act], robot.dtype)
-    stop_rows = np.eye(robot.nv)[act]  # one row per actuated joint
-    # The same robot, solving its (now possibly rank-deficient) constraint by pseudo-inverse.
-    robot_stops = dataclasses.replace(robot, contact_full_rank=False)
 
-    def step_with_stops(x, tau, on_stop):
-        """Eq 3 with the joints flagged in ``on_stop`` held as extra constraint rows.
-
-        A row's "Jcdot qd" entry, qd / dt, stops a joint still moving into its stop within
-        one step.
-        """
-        terms, _ = _terms_and_data(robot, x.q, x.qd)
-        E = jnp.asarray(stop_rows, x.q.dtype) * on_stop[:, None]
-        terms = terms._replace(
-            Jc=jnp.concatenate([terms.Jc, E]),
-            Jcdot_qd=jnp.concatenate([terms.Jcdot_qd, (E @ x.qd) / dt]),
-        )
-        out = _solve_contact(robot_stops, terms, None, x.qd, tau, None)
-        out = out._replace(wrench=out.wrench[: robot.nc])
-        qd = x.qd + dt * out.qdd
-        return State(x.q + dt * qd, qd), out
+    def stops_at(q):
+        """(nv,) mask of the actuated joints resting on a stop at ``q``."""
+        qa = q[act]
+        on = (qa <= a_lo + STOP_BAND) | (qa >= a_hi - STOP_BAND)
+        return jnp.zeros(robot.nv, q.dtype).at[act].set(on.astype(q.dtype))
 
     def rollout(ctx, u):
-        params, x0, tau_ff, frames = ctx
-        qa = x0.q[act]
-        on_stop = ((qa <= a_lo + STOP_BAND) | (qa >= a_hi - STOP_BAND)).astype(qa.dtype)
+        params, x0, tau_ff, frames, on_stop = ctx
         lo = jnp.asarray(robot.tau_limits[:, 0], u.dtype)
         hi = jnp.asarray(robot.tau_limits[:, 1], u.dtype)
 
@@ -333,10 +310,7 @@ def make_controller(robot: Robot, config: ControllerConfig | None = None) -> Con
             def body(x, inp):
                 u_k, k = inp
                 tau = jnp.clip(tau_ff + u_k, lo, hi)
-                if with_stops:
-                    x1, out = step_with_stops(x, tau, on_stop)
-                else:
-                    x1, out = step(robot, x, tau, dt)
+                x1, out = step(robot, x, tau, dt, held=on_stop if with_stops else None)
                 c, bad = stage_cost(params, x1, tau, out, frames, k)
                 c = c + params.weights.effort * C.effort(u_k)
                 return x1, (c, bad)
@@ -369,12 +343,14 @@ def make_controller(robot: Robot, config: ControllerConfig | None = None) -> Con
             u_min=lim[:, 0] - tau_ff,
             u_max=lim[:, 1] - tau_ff,
         )
-        ctx = (params, x0, tau_ff, frames)
+        on_stop = stops_at(q) if config.joint_stops else None
+        ctx = (params, x0, tau_ff, frames, on_stop)
         # Re-express the warm-started corrections within the current limits.
         ms = state.mppi._replace(mean=jnp.clip(state.mppi.mean, mp.u_min, mp.u_max))
         u0, ms, info = mppi.step(mcfg, mp, ms, rollout, ctx)
         tau_star = jnp.clip(tau_ff + u0, lim[:, 0], lim[:, 1])
-        x1, out = step(robot, x0, tau_star, dt)
+        # The prediction behind q_des uses the same model as the rollouts.
+        x1, out = step(robot, x0, tau_star, dt, held=on_stop)
         cq = contact_quantities(robot, out.wrench, frames)
         result = ControlOutput(
             tau_star=tau_star,

@@ -231,8 +231,21 @@ def rigid_body_terms(robot: Robot, q: jax.Array, qd: jax.Array) -> RigidBodyTerm
     return _rigid_body_terms(robot, q, qd)
 
 
-def _solve_contact(robot: Robot, terms: RigidBodyTerms, frames, qd, tau, contact_damping):
+def _solve_contact(
+    robot: Robot, terms: RigidBodyTerms, frames, qd, tau, contact_damping, held=None, held_rate=0.0
+):
     M, h, Jc, Jcdot_qd = terms.M, terms.h, terms.Jc, terms.Jcdot_qd
+    b_extra = None
+    if contact_damping is not None:
+        b_extra = contact_damping * (Jc @ qd)
+    if held is not None:
+        # Held dofs are extra constraint rows e_i (zero rows where not held) with
+        # qdd_i = -held_rate * qd_i; the stacked set may be rank-deficient.
+        E = jnp.eye(robot.nv, dtype=M.dtype) * held[:, None]
+        Jc = jnp.concatenate([Jc, E])
+        Jcdot_qd = jnp.concatenate([Jcdot_qd, held_rate * (E @ qd)])
+        if b_extra is not None:
+            b_extra = jnp.concatenate([b_extra, jnp.zeros(robot.nv, M.dtype)])
     L = jsl.cho_factor(M, lower=True)
     f = jnp.asarray(robot.B, M.dtype) @ tau - h
     # One triangular solve pair for both right-hand sides: M^-1 [Jc^T, f].
@@ -240,9 +253,9 @@ def _solve_contact(robot: Robot, terms: RigidBodyTerms, frames, qd, tau, contact
     MinvJt, qdd_free = sol[:, :-1], sol[:, -1]
     A = Jc @ MinvJt  # Jc M^-1 Jc^T = Lambda_c^-1
     b = Jc @ qdd_free + Jcdot_qd
-    if contact_damping is not None:
-        b = b + contact_damping * (Jc @ qd)
-    if robot.contact_full_rank:
+    if b_extra is not None:
+        b = b + b_extra
+    if robot.contact_full_rank and held is None:
         lam = -jsl.cho_solve(jsl.cho_factor(A, lower=True), b)
     else:
         w, V = jnp.linalg.eigh(A)
@@ -252,15 +265,15 @@ def _solve_contact(robot: Robot, terms: RigidBodyTerms, frames, qd, tau, contact
     qdd = qdd_free + MinvJt @ lam
     ok = jnp.all(jnp.isfinite(qdd)) & jnp.all(jnp.isfinite(lam))
     return ContactDynamics(
-        qdd=qdd, wrench=lam, ok=ok, com=terms.com, com_vel=terms.com_vel, frames=frames
+        qdd=qdd, wrench=lam[: robot.nc], ok=ok, com=terms.com, com_vel=terms.com_vel, frames=frames
     )
 
 
 @jax.jit
-def _contact_dynamics(robot, q, qd, tau, contact_damping):
+def _contact_dynamics(robot, q, qd, tau, contact_damping, held, held_rate):
     terms, d = _terms_and_data(robot, q, qd)
     frames = tuple((d.site_xpos[s], d.site_xmat[s]) for s in robot.contact_sites)
-    return _solve_contact(robot, terms, frames, qd, tau, contact_damping)
+    return _solve_contact(robot, terms, frames, qd, tau, contact_damping, held, held_rate)
 
 
 def contact_dynamics(
@@ -269,6 +282,8 @@ def contact_dynamics(
     qd: jax.Array,
     tau: jax.Array,
     contact_damping: float | jax.Array | None = None,
+    held: jax.Array | None = None,
+    held_rate: float | jax.Array = 0.0,
 ) -> ContactDynamics:
     """Contact-consistent forward dynamics (Eq 3): acceleration and contact wrench.
 
@@ -282,6 +297,12 @@ def contact_dynamics(
       contact_damping: optional Baumgarte gain ``kd`` [1/s]: enforce
         ``Jc qdd + Jcdot qd = -kd Jc qd`` instead, which bleeds off contact-frame velocity
         that integration error leaves behind. ``None`` (default) is the exact Eq 3.
+      held: optional ``(nv,)`` 0/1 mask of dofs held still as extra constraint rows (a joint
+        resting on its stop, say), with ``qdd_i = -held_rate * qd_i``. Their constraint
+        forces are not part of the returned wrench. The stacked set is solved by
+        pseudo-inverse (rows where the mask is 0 are zero).
+      held_rate: see ``held`` [1/s]; :func:`step` uses ``1 / dt``, which stops a held dof
+        within one step.
 
     Returns:
       :class:`ContactDynamics` with ``qdd``, ``wrench`` and the finiteness flag ``ok``.
@@ -290,7 +311,9 @@ def contact_dynamics(
       ValueError: on a wrong shape or (for concrete inputs) a non-finite entry.
     """
     _check(robot, q=q, qd=qd, tau=tau)
-    return _contact_dynamics(robot, q, qd, tau, contact_damping)
+    if held is not None and jnp.shape(held) != (robot.nv,):
+        raise ValueError(f"held has shape {jnp.shape(held)}; {robot.name} needs ({robot.nv},).")
+    return _contact_dynamics(robot, q, qd, tau, contact_damping, held, held_rate)
 
 
 def step(
@@ -299,6 +322,7 @@ def step(
     tau: jax.Array,
     dt: float | jax.Array,
     contact_damping: float | jax.Array | None = None,
+    held: jax.Array | None = None,
 ) -> tuple[State, ContactDynamics]:
     """Integrates the contact-consistent dynamics over one step ``dt`` (semi-implicit Euler).
 
@@ -312,12 +336,15 @@ def step(
       tau: actuator torques ``(nu,)``.
       dt: time step [s].
       contact_damping: see :func:`contact_dynamics`.
+      held: optional ``(nv,)`` mask of dofs held still (see :func:`contact_dynamics`; here
+        with ``held_rate = 1 / dt``).
 
     Returns:
       ``(next_state, dynamics)``: the state after ``dt`` and the :class:`ContactDynamics` at
       the current state (its wrench is the one that acted over the step).
     """
-    out = contact_dynamics(robot, state.q, state.qd, tau, contact_damping)
+    rate = 0.0 if held is None else 1.0 / dt
+    out = contact_dynamics(robot, state.q, state.qd, tau, contact_damping, held, rate)
     qd = state.qd + dt * out.qdd
     q = state.q + dt * qd
     return State(q=q, qd=qd), out

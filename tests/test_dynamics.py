@@ -147,6 +147,35 @@ def test_contact_damping(robots):
     assert np.max(np.abs(resid)) < 1e-9
 
 
+def test_held_dofs(robots):
+    """Held dofs follow qdd_i = -rate qd_i while the contact condition still holds; an
+    all-zero mask gives the plain Eq 3 (through the pseudo-inverse path)."""
+    robot = robots["planar_leg", "float64"]
+    q, qd, tau = random_states(robot, 5, seed=10)
+    rate = 200.0
+    held = np.zeros(robot.nv)
+    held[3] = 1.0  # the knee
+    with jax.enable_x64(True):
+
+        def f(q, qd, tau):
+            terms = mj.rigid_body_terms(robot, q, qd)
+            out = mj.contact_dynamics(robot, q, qd, tau, held=jnp.asarray(held), held_rate=rate)
+            none = mj.contact_dynamics(robot, q, qd, tau, held=jnp.zeros(robot.nv))
+            plain = mj.contact_dynamics(robot, q, qd, tau)
+            cond = terms.Jc @ out.qdd + terms.Jcdot_qd
+            return out.qdd, cond, none.qdd, plain.qdd, out.wrench
+
+        qdd, cond, none, plain, wrench = map(
+            np.asarray, jax.jit(jax.vmap(f))(*map(jnp.asarray, (q, qd, tau)))
+        )
+    np.testing.assert_allclose(qdd[:, 3], -rate * qd[:, 3], rtol=1e-9, atol=1e-9)
+    assert np.max(np.abs(cond)) < 1e-8
+    assert _rel(none, plain) < 1e-9
+    assert wrench.shape == (5, robot.nc)
+    with pytest.raises(ValueError, match="held has shape"):
+        mj.contact_dynamics(robot, q[0], qd[0], tau[0], held=np.zeros(3))
+
+
 def _weld_model(robot, solimp):
     """The same robot with its contact frame welded to a mocap anchor; contacts and limits off."""
     spec = mujoco.MjSpec.from_file(str(mj.model_path(robot.name)))
