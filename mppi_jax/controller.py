@@ -265,7 +265,7 @@ def make_controller(robot: Robot, config: ControllerConfig | None = None) -> Con
     use_capture = base.pitch >= 0
     T = config.horizon
 
-    def stage_cost(params, x, tau, out, frames, k):
+    def stage_cost(params, x, out, frames, k):
         w = params.weights
         p, v, pitch, pitch_rate = _base_coords(base, x.q, x.qd)
         cq = contact_quantities(robot, out.wrench, frames)
@@ -311,7 +311,7 @@ def make_controller(robot: Robot, config: ControllerConfig | None = None) -> Con
                 u_k, k = inp
                 tau = jnp.clip(tau_ff + u_k, lo, hi)
                 x1, out = step(robot, x, tau, dt, held=on_stop if with_stops else None)
-                c, bad = stage_cost(params, x1, tau, out, frames, k)
+                c, bad = stage_cost(params, x1, out, frames, k)
                 c = c + params.weights.effort * C.effort(u_k)
                 return x1, (c, bad)
 

@@ -91,6 +91,24 @@ def test_trajectory_weights_match_numpy(configs, lam):
     assert float(jnp.sum(w)) == pytest.approx(1.0, abs=1e-6)
 
 
+@pytest.mark.parametrize("lam", [0.1, 0.5])
+def test_relative_temperature_matches_numpy(lam):
+    """temperature_scale="relative": lambda_eff = lambda * (median S - min S), so scaling
+    every cost by a constant leaves the weights unchanged."""
+    cfg = mppi.MPPIConfig(num_samples=N, horizon=T, nu=NU, temperature_scale="relative")
+    _, _, costs = random_problem(2)
+    params = mppi.make_params(cfg, temperature=lam)
+    w, _ = mppi.weights(cfg, params, costs)
+    S = costs.astype(np.float64).sum(axis=1)
+    np.testing.assert_allclose(
+        w, np_softmin(S, lam * (np.median(S) - S.min())), rtol=2e-5, atol=1e-7
+    )
+    w_scaled, _ = mppi.weights(cfg, params, 1000.0 * costs)
+    np.testing.assert_allclose(w_scaled, w, rtol=1e-4, atol=1e-7)
+    with pytest.raises(ValueError, match="temperature_scale='hot'"):
+        mppi.MPPIConfig(temperature_scale="hot")
+
+
 @pytest.mark.parametrize("lam, gamma", [(0.5, 0.0), (0.5, 0.7), (2.0, 0.3)])
 def test_trajectory_update_matches_numpy_with_control_cost(configs, lam, gamma):
     cfg = configs["trajectory"]
