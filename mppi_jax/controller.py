@@ -122,7 +122,11 @@ class ControllerConfig:
         ``STOP_BAND`` of a limit) still in the rollouts, as extra rows of the contact
         constraint (active set frozen over the horizon). Without it the rigid model lets a
         joint pass its stop, predicts motion the plant's stop prevents, and the base wanders
-        along the edge of the workspace. Costs an eigenvalue solve instead of a Cholesky one.
+        along the edge of the workspace.
+      scan_unroll: how many rollout steps one iteration of the horizon's ``lax.scan`` does
+        (1: a loop of ``T`` iterations; ``T``: no loop). On a GPU each loop iteration costs
+        launches and a synchronisation, so unrolling cuts latency at the price of compile
+        time; on a CPU it matters little (see ``benchmarks/RESULTS.md``).
     """
 
     num_samples: int = 100
@@ -131,8 +135,14 @@ class ControllerConfig:
     weighting: str = "trajectory"
     zmp_penalty: str = "smooth"
     joint_stops: bool = True
+    scan_unroll: int = 1
 
     def __post_init__(self):
+        u = self.scan_unroll
+        if isinstance(u, bool) or not isinstance(u, (int, np.integer)) or u < 1:
+            raise ValueError(
+                f"scan_unroll={u!r} must be an int >= 1 (1: no unrolling; horizon: a full unroll)."
+            )
         if not (isinstance(self.dt, (int, float)) and np.isfinite(self.dt) and self.dt > 0):
             raise ValueError(f"dt={self.dt!r} must be a finite number > 0 [s], e.g. 0.005.")
         if self.zmp_penalty not in C.ZMP_PENALTIES:
@@ -316,7 +326,9 @@ def make_controller(robot: Robot, config: ControllerConfig | None = None) -> Con
                 return x1, (c, bad)
 
             def run(u):
-                _, (c, bad) = jax.lax.scan(body, x0, (u, jnp.arange(T)))
+                _, (c, bad) = jax.lax.scan(
+                    body, x0, (u, jnp.arange(T)), unroll=min(config.scan_unroll, T)
+                )
                 return c, jnp.any(bad)
 
             return run

@@ -38,6 +38,7 @@ import jax.scipy.linalg as jsl
 import numpy as np
 from mujoco import mjx
 
+from mppi_jax import linalg as la
 from mppi_jax.robot import Robot
 
 __all__ = [
@@ -54,6 +55,16 @@ __all__ = [
 
 #: Relative eigenvalue cut-off of the pseudo-inverse used for rank-deficient contact sets.
 PINV_RCOND = 1e-7
+
+#: How the small solves of Eq 3 run: ``"unrolled"`` (default: Cholesky written out entry by
+#: entry, :mod:`mppi_jax.linalg`, which XLA fuses over the batch) or ``"lapack"``
+#: (``jax.scipy.linalg``: one LAPACK call per matrix on a CPU). Same algorithm, same results
+#: to rounding; the benchmarks compare the two.
+LINALG = "unrolled"
+
+#: Relative pivot below which a held-dof row counts as dependent (see
+#: :func:`mppi_jax.linalg.solve_psd`).
+HELD_DROP_RTOL = 1e-6
 
 
 class State(NamedTuple):
@@ -246,17 +257,25 @@ def _solve_contact(
         Jcdot_qd = jnp.concatenate([Jcdot_qd, held_rate * (E @ qd)])
         if b_extra is not None:
             b_extra = jnp.concatenate([b_extra, jnp.zeros(robot.nv, M.dtype)])
-    L = jsl.cho_factor(M, lower=True)
     f = jnp.asarray(robot.B, M.dtype) @ tau - h
-    # One triangular solve pair for both right-hand sides: M^-1 [Jc^T, f].
-    sol = jsl.cho_solve(L, jnp.concatenate([Jc.T, f[:, None]], axis=1))
+    rhs = jnp.concatenate([Jc.T, f[:, None]], axis=1)
+    unrolled = LINALG == "unrolled"
+    # One factorisation of M, one solve for both right-hand sides: M^-1 [Jc^T, f].
+    if unrolled:
+        sol = la.solve_spd(M, rhs)
+    else:
+        sol = jsl.cho_solve(jsl.cho_factor(M, lower=True), rhs)
     MinvJt, qdd_free = sol[:, :-1], sol[:, -1]
     A = Jc @ MinvJt  # Jc M^-1 Jc^T = Lambda_c^-1
     b = Jc @ qdd_free + Jcdot_qd
     if b_extra is not None:
         b = b + b_extra
     if robot.contact_full_rank and held is None:
-        lam = -jsl.cho_solve(jsl.cho_factor(A, lower=True), b)
+        lam = -(la.solve_spd(A, b) if unrolled else jsl.cho_solve(jsl.cho_factor(A, lower=True), b))
+    elif robot.contact_full_rank and unrolled:
+        # Held dofs add unit rows (zero rows where not held) after the full-rank contact rows:
+        # Cholesky with dependent rows dropped gives the held rows' forces, 0 for the others.
+        lam = -la.solve_psd(A, b, HELD_DROP_RTOL)
     else:
         w, V = jnp.linalg.eigh(A)
         cut = PINV_RCOND * jnp.max(jnp.abs(w))

@@ -386,3 +386,31 @@ def test_nan_under_jit_is_flagged(robots):
     q[1, 3] = np.nan
     _, out = _eval(robot, "float32", q, qd, tau)
     assert out.ok[0] and not out.ok[1]
+
+
+@pytest.mark.parametrize("model", ["planar_leg", "planar_leg_free"])
+def test_unrolled_and_lapack_solves_agree(model, monkeypatch):
+    """The unrolled Cholesky path (default) and jax.scipy.linalg's give the same Eq 3
+    accelerations and wrenches to rounding, with and without a held dof (float64)."""
+    from mppi_jax import dynamics
+
+    with jax.enable_x64(True):
+        fast = mj.load_robot(model)
+        monkeypatch.setattr(dynamics, "LINALG", "lapack")
+        slow = mj.load_robot(model)  # its own trace, under the LAPACK setting
+        q, qd, tau = map(jnp.asarray, random_states(fast, 6, seed=3))
+        held = jnp.zeros(fast.nv).at[fast.actuated_dofs[1]].set(1.0)
+
+        def f(robot):
+            def one(q, qd, tau):
+                a = mj.contact_dynamics(robot, q, qd, tau)
+                b = mj.contact_dynamics(robot, q, qd, tau, held=held, held_rate=100.0)
+                return a.qdd, a.wrench, b.qdd, b.wrench
+
+            return [np.asarray(x) for x in jax.jit(jax.vmap(one))(q, qd, tau)]
+
+        ref = f(slow)
+        monkeypatch.setattr(dynamics, "LINALG", "unrolled")
+        got = f(fast)
+    for g, r in zip(got, ref):
+        assert _rel(g, r) < 1e-9

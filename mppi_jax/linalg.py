@@ -1,0 +1,109 @@
+"""Small dense linear algebra unrolled into elementwise operations.
+
+The matrices of Eq 3 are tiny (``nv x nv`` with ``nv`` of 5 or 6, ``nc x nc`` with ``nc`` of
+3) and come in batches (one per MPPI sample). Under ``vmap`` on a CPU, ``jax.scipy.linalg``
+lowers every batched factorisation and triangular solve to a LAPACK call per matrix, whose
+fixed cost dominates at this size. Written out entry by entry, with the matrix size static,
+the same algorithms become a few hundred scalar operations per matrix that XLA fuses into a
+handful of loops over the whole batch (and into plain elementwise kernels on a GPU).
+
+These functions take one matrix (``vmap`` them for a batch); Python loops run at trace time
+over the static size, so they suit sizes up to a dozen or so.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+__all__ = ["cholesky", "cho_solve", "solve_spd", "solve_psd"]
+
+
+def _tiny(dtype) -> float:
+    return float(jnp.finfo(dtype).tiny)
+
+
+def _factor(A: jax.Array, drop_rtol: float | None):
+    """Lower Cholesky factor as a list of rows of scalars, and its diagonal's inverse.
+
+    With ``drop_rtol``, a pivot at or below ``drop_rtol * A_jj`` (a row that depends on the
+    rows before it, or a zero row) is dropped: its column of ``L`` is zero and its inverse
+    pivot is 0, so the solve gives that unknown the value 0.
+    """
+    n = A.shape[-1]
+    L = [[None] * n for _ in range(n)]
+    inv = [None] * n
+    for j in range(n):
+        d = A[j, j]
+        for k in range(j):
+            d = d - L[j][k] * L[j][k]
+        if drop_rtol is None:
+            r = jax.lax.rsqrt(d)
+        else:
+            keep = d > drop_rtol * A[j, j] + _tiny(A.dtype)
+            r = jnp.where(keep, jax.lax.rsqrt(jnp.where(keep, d, 1.0)), 0.0)
+        inv[j] = r
+        L[j][j] = d * r
+        for i in range(j + 1, n):
+            s = A[i, j]
+            for k in range(j):
+                s = s - L[i][k] * L[j][k]
+            L[i][j] = s * r
+    return L, inv
+
+
+def _solve_factored(L, inv, B: jax.Array) -> jax.Array:
+    """Solves ``L L^T X = B`` for ``B`` of shape ``(n,)`` or ``(n, m)``."""
+    n = len(inv)
+    y = [None] * n
+    for i in range(n):  # forward: L y = B
+        s = B[i]
+        for k in range(i):
+            s = s - L[i][k] * y[k]
+        y[i] = s * inv[i]
+    x = [None] * n
+    for i in reversed(range(n)):  # backward: L^T x = y
+        s = y[i]
+        for k in range(i + 1, n):
+            s = s - L[k][i] * x[k]
+        x[i] = s * inv[i]
+    return jnp.stack(x)
+
+
+def cholesky(A: jax.Array) -> jax.Array:
+    """Lower Cholesky factor of a symmetric positive definite ``(n, n)`` matrix."""
+    L, _ = _factor(A, None)
+    zero = jnp.zeros((), A.dtype)
+    return jnp.stack(
+        [jnp.stack([L[i][j] if j <= i else zero for j in range(len(L))]) for i in range(len(L))]
+    )
+
+
+def cho_solve(L: jax.Array, B: jax.Array) -> jax.Array:
+    """Solves ``L L^T X = B`` given the lower factor ``L`` from :func:`cholesky`."""
+    n = L.shape[-1]
+    rows = [[L[i, j] for j in range(n)] for i in range(n)]
+    inv = [1.0 / L[i, i] for i in range(n)]
+    return _solve_factored(rows, inv, B)
+
+
+def solve_spd(A: jax.Array, B: jax.Array) -> jax.Array:
+    """Solves ``A X = B`` for symmetric positive definite ``A`` ``(n, n)`` by Cholesky.
+
+    ``B`` is ``(n,)`` or ``(n, m)``. One factorisation serves all right-hand sides.
+    """
+    L, inv = _factor(A, None)
+    return _solve_factored(L, inv, B)
+
+
+def solve_psd(A: jax.Array, B: jax.Array, drop_rtol: float) -> jax.Array:
+    """Solves ``A X = B`` for symmetric positive semi-definite ``A``, dropping dependent rows.
+
+    Cholesky with pivots dropped: an unknown whose row of ``A`` depends on the rows before
+    it (pivot below ``drop_rtol`` times its diagonal entry; a zero row too) gets the value
+    0, and the others solve the system without it. For a consistent system (``B`` in the
+    range of ``A``) this is an exact solution; unlike the pseudo-inverse it is not always
+    the one of least norm. Never NaN for finite input.
+    """
+    L, inv = _factor(A, drop_rtol)
+    return _solve_factored(L, inv, B)
