@@ -28,6 +28,7 @@ Choices the poster leaves open, and why (see README):
 from __future__ import annotations
 
 import dataclasses
+import functools
 from typing import NamedTuple
 
 import jax
@@ -127,6 +128,9 @@ class ControllerConfig:
         (1: a loop of ``T`` iterations; ``T``: no loop). On a GPU each loop iteration costs
         launches and a synchronisation, so unrolling cuts latency at the price of compile
         time; on a CPU it matters little (see ``benchmarks/RESULTS.md``).
+      sample_devices: split the ``N`` rollouts over the first ``k`` of ``jax.devices()``
+        (``None``: all of them; 1: no split). ``N`` must be a multiple of ``k``. The
+        result is the same to rounding; see :attr:`mppi_jax.mppi.MPPIConfig.sample_mesh`.
     """
 
     num_samples: int = 100
@@ -136,8 +140,12 @@ class ControllerConfig:
     zmp_penalty: str = "smooth"
     joint_stops: bool = True
     scan_unroll: int = 1
+    sample_devices: int | None = 1
 
     def __post_init__(self):
+        k = self.sample_devices
+        if k is not None and (isinstance(k, bool) or not isinstance(k, (int, np.integer)) or k < 1):
+            raise ValueError(f"sample_devices={k!r} must be an int >= 1, or None for all devices.")
         u = self.scan_unroll
         if isinstance(u, bool) or not isinstance(u, (int, np.integer)) or u < 1:
             raise ValueError(
@@ -159,7 +167,26 @@ class ControllerConfig:
             nu=nu,
             weighting=self.weighting,
             temperature_scale="relative",
+            sample_mesh=self.sample_mesh(),
         )
+
+    def sample_mesh(self) -> jax.sharding.Mesh | None:
+        """The mesh the rollouts are split over, or ``None`` for one device."""
+        k = self.sample_devices
+        devices = jax.devices()
+        if k == 1 or (k is None and len(devices) == 1):
+            return None
+        if k is not None and k > len(devices):
+            raise ValueError(
+                f"sample_devices={k}, but jax.devices() has {len(devices)}: pass at most "
+                f"{len(devices)}, or None for all."
+            )
+        return _mesh(tuple(devices[: k or len(devices)]))
+
+
+@functools.cache
+def _mesh(devices: tuple) -> jax.sharding.Mesh:
+    return jax.sharding.Mesh(np.asarray(devices), ("samples",))
 
 
 class ControllerParams(NamedTuple):
@@ -387,7 +414,13 @@ def make_controller(robot: Robot, config: ControllerConfig | None = None) -> Con
         if q.shape != (robot.nq,) or not np.all(np.isfinite(np.asarray(q))):
             raise ValueError(f"initial q must be finite with shape ({robot.nq},); got {q}.")
         ms = mppi.init(mcfg, jnp.zeros((T, robot.nu), robot.dtype), key)
-        return ControllerState(mppi=ms, last_q=q, last_qd=jnp.zeros(robot.nv, robot.dtype))
+        state = ControllerState(mppi=ms, last_q=q, last_qd=jnp.zeros(robot.nv, robot.dtype))
+        if mcfg.sample_mesh is not None:
+            # Placed as the step returns it (replicated over the mesh), so that the second
+            # call finds the program the first one compiled.
+            rep = jax.sharding.NamedSharding(mcfg.sample_mesh, jax.sharding.PartitionSpec())
+            state = jax.device_put(state, rep)
+        return state
 
     return Controller(
         robot=robot,

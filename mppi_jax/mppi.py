@@ -122,11 +122,17 @@ class MPPIConfig:
         dimensionless and the weights keep the same spread as the cost scale changes during
         a task (a far goal gives costs of thousands, a reached one of ones). Only
         "trajectory" uses it.
+      sample_mesh: optional ``jax.sharding.Mesh``: the ``N`` rollouts are split over the
+        devices along its first axis (``shard_map``; ``N`` must be a multiple of that axis's
+        size), and the weights and the update reduce across them. The samples and the
+        result are the same as on one device (to rounding); only where the rollouts run
+        changes. ``None``: wherever the step runs.
 
     Raises:
       ValueError: if ``num_samples``, ``horizon`` or ``nu`` is not a positive int (bools are
         rejected), ``weighting`` is not in :data:`WEIGHTINGS`, ``optimizer`` has no callable
-        ``init``/``update`` or is not hashable, or ``shift_opt_state`` is not a bool.
+        ``init``/``update`` or is not hashable, ``shift_opt_state`` is not a bool, or
+        ``sample_mesh`` is not a Mesh whose first axis divides ``num_samples``.
     """
 
     num_samples: int = 100
@@ -136,6 +142,7 @@ class MPPIConfig:
     optimizer: optax.GradientTransformation | None = None
     shift_opt_state: bool = True
     temperature_scale: str = "absolute"
+    sample_mesh: jax.sharding.Mesh | None = None
 
     def __post_init__(self):
         for name in ("num_samples", "horizon", "nu"):
@@ -170,6 +177,20 @@ class MPPIConfig:
                 f"shift_opt_state={self.shift_opt_state!r} is not a bool: pass True or False."
             )
         object.__setattr__(self, "shift_opt_state", bool(self.shift_opt_state))
+        mesh = self.sample_mesh
+        if mesh is not None:
+            if not isinstance(mesh, jax.sharding.Mesh):
+                raise ValueError(
+                    f"sample_mesh={mesh!r} is not a jax.sharding.Mesh: pass e.g. "
+                    f"jax.sharding.Mesh(jax.devices(), ('samples',)), or None."
+                )
+            k = mesh.shape[mesh.axis_names[0]]
+            if self.num_samples % k:
+                raise ValueError(
+                    f"num_samples={self.num_samples} is not a multiple of the {k} devices of "
+                    f"sample_mesh's axis {mesh.axis_names[0]!r}: use e.g. "
+                    f"{-(-self.num_samples // k) * k} samples."
+                )
 
 
 class MPPIParams(NamedTuple):
@@ -635,7 +656,7 @@ def step(
     N, T = config.num_samples, config.horizon
     key, sub = jax.random.split(state.key)
     eps, controls = sample(config, params, state.mean, sub)
-    out = jax.vmap(rollout_fn, in_axes=(None, 0))(x0, controls)
+    out = _batched_rollout(config, rollout_fn)(x0, controls)
     if not (isinstance(out, (tuple, list)) and len(out) == 2):
         raise ValueError(
             f"rollout_fn returned {type(out).__name__}; it must return (step_costs (T,), aux)"
@@ -671,6 +692,24 @@ def step(
         finite_fraction=n_finite / N,
     )
     return new_mean[0], new_state, info
+
+
+def _batched_rollout(config: MPPIConfig, rollout_fn):
+    """``rollout_fn`` vmapped over the samples, split over ``config.sample_mesh`` if set."""
+    batched = jax.vmap(rollout_fn, in_axes=(None, 0))
+    mesh = config.sample_mesh
+    if mesh is None:
+        return batched
+    spec = jax.sharding.PartitionSpec(mesh.axis_names[0])
+    # x0 is replicated; each device rolls out its slice of the samples. check_vma is off
+    # because a rollout's scan carry starts from the replicated x0 and becomes per-device.
+    return jax.shard_map(
+        batched,
+        mesh=mesh,
+        in_specs=(jax.sharding.PartitionSpec(), spec),
+        out_specs=spec,
+        check_vma=False,
+    )
 
 
 def make_step(
