@@ -77,6 +77,18 @@ def _args(argv=None):
         default=1,
         help="ours: rollout steps per scan iteration (ControllerConfig.scan_unroll) [1]",
     )
+    p.add_argument(
+        "--sample-devices",
+        type=int,
+        default=1,
+        help="ours: split the samples over this many devices (0: all) [1]",
+    )
+    p.add_argument(
+        "--cpu-devices",
+        type=int,
+        default=None,
+        help="expose this many CPU host devices (sets XLA_FLAGS before JAX starts)",
+    )
     p.add_argument("--threads", type=int, default=os.cpu_count(), help="mujoco.rollout threads")
     p.add_argument("--out", default="out/bench_mppi.json")
     p.add_argument("--plot", default="out/bench_mppi.png")
@@ -86,7 +98,7 @@ def _args(argv=None):
 # --------------------------------------------------------------------------- implementations
 
 
-def _jax_impl(model: str, N: int, T: int, straightforward: bool, unroll: int = 1):
+def _jax_impl(model: str, N: int, T: int, straightforward: bool, unroll: int = 1, devices=1):
     """A tick function of our controller; the straightforward path is traced under its flags."""
     import jax
     import jax.numpy as jnp
@@ -264,6 +276,7 @@ def _machine():
         "device": getattr(dev, "device_kind", str(dev)),
         "device_count": jax.device_count(),
         "dtype": "float32",
+        "sample_devices": None,
         "command": " ".join(["python benchmarks/bench_mppi.py"] + sys.argv[1:]),
     }
     return info
@@ -290,7 +303,10 @@ def run_config(args, N: int, T: int, impls) -> list[dict]:
             robot, first, tick = _native_impl(args.model, N, T, args.threads)
         else:
             unroll = 1 if name == "straightforward" else args.unroll
-            robot, first, tick = _jax_impl(args.model, N, T, name == "straightforward", unroll)
+            devices = 1 if name == "straightforward" else args.sample_devices
+            robot, first, tick = _jax_impl(
+                args.model, N, T, name == "straightforward", unroll, devices
+            )
         q0 = np.asarray(robot.q0, dtype=np.float64)
         qd0 = np.zeros(robot.nv)
         tau = first(q0, qd0)
@@ -389,7 +405,13 @@ def _plot(rows, path, machine):
 
 def main(argv=None):
     args = _args(argv)
+    if args.cpu_devices:
+        flag = f"--xla_force_host_platform_device_count={args.cpu_devices}"
+        os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " " + flag).strip()
+    if args.sample_devices == 0:
+        args.sample_devices = None
     machine = _machine()
+    machine["sample_devices"] = args.sample_devices or machine["device_count"]
     print(json.dumps(machine))
     rows = []
     for T in args.horizons:
