@@ -4,6 +4,9 @@ Example::
 
     mppi-leg run --model planar_leg --task reach --duration 3 --out out/
     python scripts/run_leg.py run --task unreachable-up --plant mjx
+    mppi-leg sweep --samples 32 64 --sigma 0.03 0.05 --seeds 0 1 --duration 1 --out out/sweep
+
+(``sweep``: see :mod:`mppi_jax.sweep`.)
 
 Writes ``DIR/<model>_<task>.png`` (base path, ZMP, torques), ``DIR/<model>_<task>.json``
 (the run's settings and :func:`mppi_jax.sim.summarize`), ``DIR/<model>_<task>.npz`` (the
@@ -118,7 +121,81 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--video", action="store_true", help="also render an mp4 (needs OpenGL)")
     r.add_argument("--seed", type=int, default=0, help="PRNG seed of the controller [0]")
     r.add_argument("--progress", action="store_true", help="print progress (mujoco plant)")
+    _add_sweep_parser(sub, MODELS)
     return p
+
+
+def _add_sweep_parser(sub, models) -> None:
+    s = sub.add_parser(
+        "sweep",
+        help="run a grid of closed-loop MJX episodes (batched, sharded over devices) into a "
+        "resumable table",
+        description="Hyperparameter sweep: the grid of the values given (each option takes "
+        "one or more values), batched MJX episodes, one row per episode in DIR/rows.csv and "
+        "DIR/rows.jsonl (a rerun skips the rows already there), DIR/meta.json, heat maps and "
+        "DIR/summary.txt.",
+    )
+    s.add_argument("--model", choices=sorted(models), default="planar_leg")
+    s.add_argument("--samples", type=_positive(int), nargs="+", default=[100], help="N values")
+    s.add_argument("--horizon", type=_positive(int), nargs="+", default=[5], help="T values")
+    s.add_argument("--sigma", type=_positive(float), nargs="+", default=[0.05])
+    s.add_argument("--temperature", type=_positive(float), nargs="+", default=[0.5],
+                   help="lambda values")
+    s.add_argument("--kp", type=_gain_list, nargs="+", default=None, metavar="KP",
+                   help="Kp values: a number (all joints) or comma-separated per joint, e.g. "
+                   "30,30,15 [30,30,15]")
+    s.add_argument("--kd", type=_gain_list, nargs="+", default=None, metavar="KD",
+                   help="Kd values, as --kp [1,1,0.5]")
+    s.add_argument("--weight", action="append", type=_weight_values, default=[],
+                   metavar="NAME=V1,V2", help="grid over a cost weight (repeatable), e.g. "
+                   "goal=1e4,2e4")
+    s.add_argument("--task", nargs="+", default=None, metavar="TASK",
+                   help="task names: reach, unreachable-up, unreachable-forward [reach]")
+    s.add_argument("--goal", nargs=2, type=_finite_float, action="append", default=[],
+                   metavar=("X", "Z"), help="an explicit base goal (repeatable)")
+    s.add_argument("--seeds", type=int, nargs="+", default=[0])
+    s.add_argument("--duration", type=_positive(float), default=1.0, help="seconds [1]")
+    s.add_argument("--weighting", choices=("trajectory", "per_step"), default="trajectory")
+    s.add_argument("--zmp", choices=("smooth", "indicator"), default="smooth")
+    s.add_argument("--configs", type=Path, default=None,
+                   help="a JSON file with a list of configuration dicts (instead of the grid)")
+    s.add_argument("--chunk", type=_positive(int), default=None,
+                   help="episodes per compiled call [min(group size, 256)]")
+    s.add_argument("--limit", type=int, default=None,
+                   help="stop after this many new episodes (the rest on a rerun)")
+    s.add_argument("--out", type=Path, default=Path("out/sweep"), help="folder [out/sweep]")
+    s.add_argument("--no-plots", action="store_true", help="skip the PNGs and summary")
+    s.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+    s.add_argument("--merge-only", action="store_true",
+                   help="only merge DIR/rows*.jsonl into DIR/rows.* (and the report)")
+    d = s.add_argument_group("multi-process (one process per host)")
+    d.add_argument("--distributed", action="store_true",
+                   help="call jax.distributed.initialize (arguments below, or auto-detected)")
+    d.add_argument("--coordinator", default=None, help="HOST:PORT of process 0")
+    d.add_argument("--num-processes", type=_positive(int), default=None)
+    d.add_argument("--process-id", type=int, default=None)
+
+
+def _gain_list(s: str):
+    try:
+        v = [float(x) for x in s.split(",")]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number or comma-separated numbers; got "
+                                         f"{s!r}") from None
+    if not all(math.isfinite(x) and x >= 0 for x in v):
+        raise argparse.ArgumentTypeError(f"gains must be finite and >= 0; got {s!r}")
+    return v[0] if len(v) == 1 else tuple(v)
+
+
+def _weight_values(s: str):
+    name, sep, vals = s.partition("=")
+    if not sep or not vals:
+        raise argparse.ArgumentTypeError(f"expected NAME=V1,V2,...; got {s!r}")
+    try:
+        v = [float(x) for x in vals.split(",")]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected numbers after {name}=; got {s!r}") from None
+    return name.strip(), v
 
 
 @functools.lru_cache(maxsize=8)
@@ -289,6 +366,69 @@ def _run(args, parser) -> int:
     return 0
 
 
+def _sweep(args, parser) -> int:
+    if args.distributed:
+        kw = {
+            k: v
+            for k, v in (
+                ("coordinator_address", args.coordinator),
+                ("num_processes", args.num_processes),
+                ("process_id", args.process_id),
+            )
+            if v is not None
+        }
+        jax.distributed.initialize(**kw)
+    from mppi_jax import sweep
+
+    if args.merge_only:
+        rows = sweep.merge(args.out)
+        if not args.no_plots and rows:
+            sweep.report(rows, args.out)
+        print(f"merged {len(rows)} rows into {args.out / 'rows.csv'} and rows.jsonl")
+        return 0
+    try:
+        if args.configs is not None:
+            items = json.loads(Path(args.configs).read_text())
+            if not isinstance(items, list):
+                parser.error(f"--configs {args.configs}: expected a JSON list of dicts")
+            configs = sweep.configs_from_dicts(items)
+        else:
+            weights = [{}]
+            for name, vals in args.weight:
+                weights = [dict(w, **{name: v}) for w in weights for v in vals]
+            kw = {}
+            if args.kp is not None:
+                kw["kp"] = args.kp
+            if args.kd is not None:
+                kw["kd"] = args.kd
+            tasks = args.task if args.task is not None else ([] if args.goal else ["reach"])
+            configs = sweep.grid(
+                model=args.model, samples=args.samples, horizon=args.horizon, sigma=args.sigma,
+                temperature=args.temperature, weights=weights, tasks=tasks, goals=args.goal,
+                seeds=args.seeds, duration=args.duration, weighting=args.weighting,
+                zmp=args.zmp, **kw,
+            )
+        if args.limit is not None and args.limit < 0:
+            raise ValueError(f"--limit {args.limit} must be >= 0.")
+    except ValueError as e:
+        parser.error(str(e))
+    res = sweep.run_sweep(
+        configs, args.out, chunk=args.chunk, limit=args.limit,
+        progress=not args.no_progress, plots=not args.no_plots,
+    )
+    pid = jax.process_index()
+    print(
+        f"mppi-leg sweep (process {pid}): {res.new_rows} episodes run, {res.skipped} already "
+        f"done, {len(res.rows)} of this process's {len(res.rows) + 0} rows in {res.out}"
+    )
+    if res.merged is not None:
+        print(f"wrote {res.out / 'rows.csv'} and rows.jsonl ({len(res.merged)} rows)")
+        summary = res.out / "summary.txt"
+        if summary.is_file():
+            print(summary.read_text(), end="")
+    return 0
+
+
 def main(argv=None) -> int:
     """Entry point of ``mppi-leg``.
 
@@ -306,6 +446,8 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     if args.command == "run":
         return _run(args, parser)
+    if args.command == "sweep":
+        return _sweep(args, parser)
     parser.error(f"unknown command {args.command!r}")  # pragma: no cover
     return 2  # pragma: no cover
 

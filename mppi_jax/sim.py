@@ -457,7 +457,14 @@ def _mjx_measure(robot: Robot, foot_g, ground_g, d: mjx.Data, start_arr):
 
 
 def _mjx_episode_fn(controller, n_ticks: int, substeps: int):
-    """The (un-jitted) MJX episode ``(params, cstate, q0, start) -> dict of per-tick arrays``."""
+    """The (un-jitted) MJX episode ``(params, cstate, q0, start) -> dict of per-tick arrays``.
+
+    The dict has the per-tick fields of :class:`EpisodeLog` that the plant measures (``q``,
+    ``qd``, ``tau``, ``tau_star``, ``zmp``, ``normal_force``, ``tangential_force``,
+    ``foot_slip``, ``foot_lift``, ``n_contacts``, ``ok``, ``pred_zmp``, ``ess``) and the
+    controller's ``best_cost`` and ``mean_cost`` (not in the log; :mod:`mppi_jax.sweep` uses
+    them). ``start`` is :func:`mjx_start`'s array.
+    """
     robot = controller.robot
     model = robot.model
     foot_g, ground_g = _contact_geoms(robot)
@@ -505,6 +512,8 @@ def _mjx_episode_fn(controller, n_ticks: int, substeps: int):
                 "ok": ok,
                 "pred_zmp": out.pred_zmp,
                 "ess": out.ess,
+                "best_cost": out.best_cost,
+                "mean_cost": out.mean_cost,
             }
             return (d, cs, last_tau), row
 
@@ -532,19 +541,30 @@ def _compiled_episode(controller, n_ticks, substeps, batched: bool, args):
     return fn
 
 
+def mjx_start(robot: Robot, q0) -> tuple[_Start, np.ndarray]:
+    """Reference quantities of the foot at ``q0`` for the MJX episode.
+
+    Returns:
+      The host quantities (foot x, support band, sole heights) and the array
+      ``(foot x, heel z, toe z)`` in the robot's float type that the episode function takes.
+    """
+    start = _start_quantities(robot, np.asarray(q0, dtype=float))
+    arr = np.concatenate([[start.foot_x], start.sole_z]).astype(robot.dtype)
+    return start, arr
+
+
 def _mjx_run(controller, params, cstate, q_init, n, sub, batched):
     robot = controller.robot
-    start = _start_quantities(robot, q_init)
-    start_arr = jnp.asarray(
-        np.concatenate([[start.foot_x], start.sole_z]),
-        robot.dtype,
-    )
+    start, start_arr = mjx_start(robot, q_init)
+    start_arr = jnp.asarray(start_arr)
     args = (params, cstate, jnp.asarray(q_init, robot.dtype), start_arr)
     fn = _compiled_episode(controller, n, sub, batched, args)
     t0 = time.perf_counter()
     rows = jax.block_until_ready(fn(*args))
     wall = time.perf_counter() - t0
     rows = jax.device_get(rows)
+    for k in ("best_cost", "mean_cost"):  # controller diagnostics, not EpisodeLog fields
+        rows.pop(k)
     rows = {
         k: np.asarray(v, dtype=float) if np.issubdtype(np.asarray(v).dtype, np.floating) else v
         for k, v in rows.items()
