@@ -320,8 +320,12 @@ def load_robot(
     if np.any(m.dof_frictionloss):
         raise ValueError("dof frictionloss is not supported by the rigid contact dynamics.")
 
-    mx = mjx.put_model(m, impl="jax")
-    dx = mjx.make_data(mx, impl="jax").replace(qpos=jnp.asarray(q0, dtype=mx.qpos0.dtype))
+    # MJX's default device is jax.devices()[0], which under jax.distributed belongs to process
+    # 0; every process puts its robot on its own first device.
+    dev = jax.local_devices()[0]
+    mx = mjx.put_model(m, device=dev, impl="jax")
+    dx = mjx.make_data(mx, device=dev, impl="jax")
+    dx = dx.replace(qpos=jnp.asarray(q0, dtype=mx.qpos0.dtype))
     return Robot(
         mj_model=m,
         model=mx,
