@@ -419,7 +419,7 @@ def _sweep(args, parser) -> int:
     pid = jax.process_index()
     print(
         f"mppi-leg sweep (process {pid}): {res.new_rows} episodes run, {res.skipped} already "
-        f"done, {len(res.rows)} of this process's {len(res.rows) + 0} rows in {res.out}"
+        f"done; {len(res.rows)} rows of this process's share in {res.out}"
     )
     if res.merged is not None:
         print(f"wrote {res.out / 'rows.csv'} and rows.jsonl ({len(res.merged)} rows)")

@@ -1019,6 +1019,9 @@ def _gather_to_zero(rows: list[dict], tag: str, timeout_s: float) -> list[dict] 
     return merged
 
 
+_RUNS = {"n": 0}  # run_sweep calls in this process (the processes call it in step)
+
+
 def run_sweep(
     configs: Sequence[EpisodeConfig],
     out,
@@ -1129,20 +1132,25 @@ def run_sweep(
         cf.close()
         bar.close()
 
-    own = _sort_rows(read_rows(out / f"{stem}.jsonl"))
+    # This process's share, from whichever file holds it (an earlier run may have had
+    # another number of processes).
+    mine_keys = {c.key() for c in mine}
+    found = [r for p in sorted(out.glob("rows*.jsonl")) for r in read_rows(p)]
+    own = _sort_rows(r for r in found if r["key"] in mine_keys)
     merged = None
     if n_proc == 1:
         merged = merge(out)
     else:
-        complete = len(own) == len(mine)
-        tag = hashlib.sha256("".join(keys).encode()).hexdigest()[:12]
-        if complete:
-            gathered = _gather_to_zero(own, tag, merge_timeout_s)
-            if pid == 0:
-                merged = _sort_rows(gathered)
-                _write_table(out, "rows", merged)
-                meta_all = dict(meta, share=len(configs))
-                (out / "meta.json").write_text(json.dumps(meta_all, indent=2) + "\n")
+        # Every process takes part (also one stopped by ``limit``), or the others would wait
+        # at the barrier; process 0 merges what there is with the merged table already there.
+        _RUNS["n"] += 1
+        tag = hashlib.sha256("".join(keys).encode()).hexdigest()[:12] + f"-{_RUNS['n']}"
+        gathered = _gather_to_zero(own, tag, merge_timeout_s)
+        if pid == 0:
+            merged = _sort_rows(read_rows(out / "rows.jsonl") + gathered)
+            _write_table(out, "rows", merged)
+            meta_all = dict(meta, share=len(configs))
+            (out / "meta.json").write_text(json.dumps(meta_all, indent=2) + "\n")
     if plots and merged is not None:
         report(merged, out)
     return SweepResult(own, written["n"], len(mine) - len(todo), out, merged)
