@@ -31,13 +31,19 @@ def main(argv=None) -> int:
     p.add_argument("--horizon", type=int, default=5, help="MPPI T")
     p.add_argument("--task", default="reach")
     p.add_argument("--model", default="planar_leg")
-    p.add_argument("--devices", default="auto",
-                   help="'auto' (all local devices) or a number (the first k)")
-    p.add_argument("--chunk", type=int, default=None,
-                   help="episodes per compiled call [min(episodes, 1024), rounded up to a "
-                   "multiple of the device count]")
-    p.add_argument("--repeats", type=int, default=1,
-                   help="warm reruns after the first (compiling) run [1]")
+    p.add_argument(
+        "--devices", default="auto", help="'auto' (all local devices) or a number (the first k)"
+    )
+    p.add_argument(
+        "--chunk",
+        type=int,
+        default=None,
+        help="episodes per compiled call [min(episodes, 1024), rounded up to a "
+        "multiple of the device count]",
+    )
+    p.add_argument(
+        "--repeats", type=int, default=1, help="warm reruns after the first (compiling) run [1]"
+    )
     p.add_argument("--out", type=Path, default=None, help="write the results as JSON here")
     a = p.parse_args(argv)
     if a.episodes < 1 or a.repeats < 0:
@@ -49,8 +55,14 @@ def main(argv=None) -> int:
             p.error(f"--devices {k}: this process sees {len(devs)} device(s)")
         devs = devs[:k]
     chunk = a.chunk if a.chunk is not None else min(a.episodes, 1024)
-    configs = sweep.grid(model=a.model, samples=[a.samples], horizon=[a.horizon],
-                         tasks=[a.task], seeds=list(range(a.episodes)), duration=a.duration)
+    configs = sweep.grid(
+        model=a.model,
+        samples=[a.samples],
+        horizon=[a.horizon],
+        tasks=[a.task],
+        seeds=list(range(a.episodes)),
+        duration=a.duration,
+    )
 
     runs = []
     for rep in range(1 + a.repeats):
@@ -63,17 +75,19 @@ def main(argv=None) -> int:
         for i, r in enumerate(rows):
             chunk_walls.setdefault(i // r["chunk_size"], r["chunk_wall_s"])
         device_s = float(sum(chunk_walls.values()))
-        runs.append({
-            "run": rep,
-            "compile_s": compile_s,
-            "device_run_s": device_s,
-            "total_s": total,
-            "host_s": total - compile_s - device_s,
-            "episodes_per_s": a.episodes / device_s,
-            "episodes_per_s_incl_all": a.episodes / total,
-            "sim_s_per_wall_s": a.episodes * a.duration / device_s,
-            "success_rate": float(np.mean([r["success"] for r in rows])),
-        })
+        runs.append(
+            {
+                "run": rep,
+                "compile_s": compile_s,
+                "device_run_s": device_s,
+                "total_s": total,
+                "host_s": total - compile_s - device_s,
+                "episodes_per_s": a.episodes / device_s,
+                "episodes_per_s_incl_all": a.episodes / total,
+                "sim_s_per_wall_s": a.episodes * a.duration / device_s,
+                "success_rate": float(np.mean([r["success"] for r in rows])),
+            }
+        )
         print(f"run {rep}: {total:.1f} s total", file=sys.stderr)
     d0 = devs[0]
     result = {
@@ -89,16 +103,29 @@ def main(argv=None) -> int:
         "versions": sweep.versions(),
         "runs": runs,
     }
-    head = ("run", "compile s", "run s", "host s", "total s", "episodes/s", "ep/s incl. all",
-            "sim s / s", "success")
-    print(f"sweep benchmark: {a.episodes} episodes x {a.duration:g} s, N={a.samples} "
-          f"T={a.horizon}, chunk {chunk}, {len(devs)} x {result['device']}")
+    head = (
+        "run",
+        "compile s",
+        "run s",
+        "host s",
+        "total s",
+        "episodes/s",
+        "ep/s incl. all",
+        "sim s / s",
+        "success",
+    )
+    print(
+        f"sweep benchmark: {a.episodes} episodes x {a.duration:g} s, N={a.samples} "
+        f"T={a.horizon}, chunk {chunk}, {len(devs)} x {result['device']}"
+    )
     print(" | ".join(head))
     for r in runs:
-        print(f"{r['run']} | {r['compile_s']:.1f} | {r['device_run_s']:.2f} | {r['host_s']:.2f} "
-              f"| {r['total_s']:.1f} | {r['episodes_per_s']:.2f} | "
-              f"{r['episodes_per_s_incl_all']:.2f} | {r['sim_s_per_wall_s']:.2f} | "
-              f"{r['success_rate']:.0%}")
+        print(
+            f"{r['run']} | {r['compile_s']:.1f} | {r['device_run_s']:.2f} | {r['host_s']:.2f} "
+            f"| {r['total_s']:.1f} | {r['episodes_per_s']:.2f} | "
+            f"{r['episodes_per_s_incl_all']:.2f} | {r['sim_s_per_wall_s']:.2f} | "
+            f"{r['success_rate']:.0%}"
+        )
     if a.out is not None:
         a.out.parent.mkdir(parents=True, exist_ok=True)
         a.out.write_text(json.dumps(result, indent=2) + "\n")

@@ -139,38 +139,86 @@ def _add_sweep_parser(sub, models) -> None:
     s.add_argument("--samples", type=_positive(int), nargs="+", default=[100], help="N values")
     s.add_argument("--horizon", type=_positive(int), nargs="+", default=[5], help="T values")
     s.add_argument("--sigma", type=_positive(float), nargs="+", default=[0.05])
-    s.add_argument("--temperature", type=_positive(float), nargs="+", default=[0.5],
-                   help="lambda values")
-    s.add_argument("--kp", type=_gain_list, nargs="+", default=None, metavar="KP",
-                   help="Kp values: a number (all joints) or comma-separated per joint, e.g. "
-                   "30,30,15 [30,30,15]")
-    s.add_argument("--kd", type=_gain_list, nargs="+", default=None, metavar="KD",
-                   help="Kd values, as --kp [1,1,0.5]")
-    s.add_argument("--weight", action="append", type=_weight_values, default=[],
-                   metavar="NAME=V1,V2", help="grid over a cost weight (repeatable), e.g. "
-                   "goal=1e4,2e4")
-    s.add_argument("--task", nargs="+", default=None, metavar="TASK",
-                   help="task names: reach, unreachable-up, unreachable-forward [reach]")
-    s.add_argument("--goal", nargs=2, type=_finite_float, action="append", default=[],
-                   metavar=("X", "Z"), help="an explicit base goal (repeatable)")
+    s.add_argument(
+        "--temperature", type=_positive(float), nargs="+", default=[0.5], help="lambda values"
+    )
+    s.add_argument(
+        "--kp",
+        type=_gain_list,
+        nargs="+",
+        default=None,
+        metavar="KP",
+        help="Kp values: a number (all joints) or comma-separated per joint, e.g. "
+        "30,30,15 [30,30,15]",
+    )
+    s.add_argument(
+        "--kd",
+        type=_gain_list,
+        nargs="+",
+        default=None,
+        metavar="KD",
+        help="Kd values, as --kp [1,1,0.5]",
+    )
+    s.add_argument(
+        "--weight",
+        action="append",
+        type=_weight_values,
+        default=[],
+        metavar="NAME=V1,V2",
+        help="grid over a cost weight (repeatable), e.g. goal=1e4,2e4",
+    )
+    s.add_argument(
+        "--task",
+        nargs="+",
+        default=None,
+        metavar="TASK",
+        help="task names: reach, unreachable-up, unreachable-forward [reach]",
+    )
+    s.add_argument(
+        "--goal",
+        nargs=2,
+        type=_finite_float,
+        action="append",
+        default=[],
+        metavar=("X", "Z"),
+        help="an explicit base goal (repeatable)",
+    )
     s.add_argument("--seeds", type=int, nargs="+", default=[0])
     s.add_argument("--duration", type=_positive(float), default=1.0, help="seconds [1]")
     s.add_argument("--weighting", choices=("trajectory", "per_step"), default="trajectory")
     s.add_argument("--zmp", choices=("smooth", "indicator"), default="smooth")
-    s.add_argument("--configs", type=Path, default=None,
-                   help="a JSON file with a list of configuration dicts (instead of the grid)")
-    s.add_argument("--chunk", type=_positive(int), default=None,
-                   help="episodes per compiled call [min(group size, 256)]")
-    s.add_argument("--limit", type=int, default=None,
-                   help="stop after this many new episodes (the rest on a rerun)")
+    s.add_argument(
+        "--configs",
+        type=Path,
+        default=None,
+        help="a JSON file with a list of configuration dicts (instead of the grid)",
+    )
+    s.add_argument(
+        "--chunk",
+        type=_positive(int),
+        default=None,
+        help="episodes per compiled call [min(group size, 256)]",
+    )
+    s.add_argument(
+        "--limit",
+        type=int,
+        default=None,
+        help="stop after this many new episodes (the rest on a rerun)",
+    )
     s.add_argument("--out", type=Path, default=Path("out/sweep"), help="folder [out/sweep]")
     s.add_argument("--no-plots", action="store_true", help="skip the PNGs and summary")
     s.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
-    s.add_argument("--merge-only", action="store_true",
-                   help="only merge DIR/rows*.jsonl into DIR/rows.* (and the report)")
+    s.add_argument(
+        "--merge-only",
+        action="store_true",
+        help="only merge DIR/rows*.jsonl into DIR/rows.* (and the report)",
+    )
     d = s.add_argument_group("multi-process (one process per host)")
-    d.add_argument("--distributed", action="store_true",
-                   help="call jax.distributed.initialize (arguments below, or auto-detected)")
+    d.add_argument(
+        "--distributed",
+        action="store_true",
+        help="call jax.distributed.initialize (arguments below, or auto-detected)",
+    )
     d.add_argument("--coordinator", default=None, help="HOST:PORT of process 0")
     d.add_argument("--num-processes", type=_positive(int), default=None)
     d.add_argument("--process-id", type=int, default=None)
@@ -180,8 +228,9 @@ def _gain_list(s: str):
     try:
         v = [float(x) for x in s.split(",")]
     except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number or comma-separated numbers; got "
-                                         f"{s!r}") from None
+        raise argparse.ArgumentTypeError(
+            f"expected a number or comma-separated numbers; got {s!r}"
+        ) from None
     if not all(math.isfinite(x) and x >= 0 for x in v):
         raise argparse.ArgumentTypeError(f"gains must be finite and >= 0; got {s!r}")
     return v[0] if len(v) == 1 else tuple(v)
@@ -403,18 +452,31 @@ def _sweep(args, parser) -> int:
                 kw["kd"] = args.kd
             tasks = args.task if args.task is not None else ([] if args.goal else ["reach"])
             configs = sweep.grid(
-                model=args.model, samples=args.samples, horizon=args.horizon, sigma=args.sigma,
-                temperature=args.temperature, weights=weights, tasks=tasks, goals=args.goal,
-                seeds=args.seeds, duration=args.duration, weighting=args.weighting,
-                zmp=args.zmp, **kw,
+                model=args.model,
+                samples=args.samples,
+                horizon=args.horizon,
+                sigma=args.sigma,
+                temperature=args.temperature,
+                weights=weights,
+                tasks=tasks,
+                goals=args.goal,
+                seeds=args.seeds,
+                duration=args.duration,
+                weighting=args.weighting,
+                zmp=args.zmp,
+                **kw,
             )
         if args.limit is not None and args.limit < 0:
             raise ValueError(f"--limit {args.limit} must be >= 0.")
     except ValueError as e:
         parser.error(str(e))
     res = sweep.run_sweep(
-        configs, args.out, chunk=args.chunk, limit=args.limit,
-        progress=not args.no_progress, plots=not args.no_plots,
+        configs,
+        args.out,
+        chunk=args.chunk,
+        limit=args.limit,
+        progress=not args.no_progress,
+        plots=not args.no_plots,
     )
     pid = jax.process_index()
     print(

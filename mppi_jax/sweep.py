@@ -227,8 +227,10 @@ def _values(name: str, values, example: str) -> list:
     if vals is None:
         raise ValueError(f"{name}={values!r} must be a list of values, e.g. {example}.")
     if not vals:
-        raise ValueError(f"{name} is empty: the grid would have no episode; give at least one "
-                         f"value, e.g. {example}.")
+        raise ValueError(
+            f"{name} is empty: the grid would have no episode; give at least one "
+            f"value, e.g. {example}."
+        )
     return vals
 
 
@@ -263,8 +265,9 @@ def _weights(w) -> tuple[tuple[str, float], ...]:
     if w is None:
         return ()
     if not isinstance(w, dict):
-        raise ValueError(f"weights={w!r} must be a dict of CostWeights overrides, e.g. "
-                         "{'goal': 2e4}.")
+        raise ValueError(
+            f"weights={w!r} must be a dict of CostWeights overrides, e.g. {{'goal': 2e4}}."
+        )
     out = []
     for k, v in sorted(w.items()):
         if k not in _WEIGHT_NAMES:
@@ -297,8 +300,21 @@ def _goal(task: str, goal, model: str) -> tuple[str, tuple[float, float]]:
 
 
 def _config(
-    index, model, samples, horizon, sigma, temperature, kp, kd, weights, task, goal, seed,
-    duration, weighting, zmp,
+    index,
+    model,
+    samples,
+    horizon,
+    sigma,
+    temperature,
+    kp,
+    kd,
+    weights,
+    task,
+    goal,
+    seed,
+    duration,
+    weighting,
+    zmp,
 ) -> EpisodeConfig:
     from mppi_jax.controller import ControllerConfig
 
@@ -390,16 +406,26 @@ def grid(
     tasks = list(tasks) if not isinstance(tasks, str) else [tasks]
     goal_list = [(t, None) for t in tasks] + [("custom", g) for g in goals]
     if not goal_list:
-        raise ValueError("tasks and goals are both empty: give a task (e.g. tasks=['reach']) "
-                         "or an explicit goal (x, z).")
+        raise ValueError(
+            "tasks and goals are both empty: give a task (e.g. tasks=['reach']) "
+            "or an explicit goal (x, z)."
+        )
     out = []
     prod = itertools.product(
-        lists["samples"], lists["horizon"], lists["sigma"], lists["temperature"], lists["kp"],
-        lists["kd"], lists["weights"], goal_list, lists["seeds"],
+        lists["samples"],
+        lists["horizon"],
+        lists["sigma"],
+        lists["temperature"],
+        lists["kp"],
+        lists["kd"],
+        lists["weights"],
+        goal_list,
+        lists["seeds"],
     )
     for i, (n, t, s, lam, p, d, w, (task, g), seed) in enumerate(prod):
-        out.append(_config(i, model, n, t, s, lam, p, d, w, task, g, seed, duration,
-                           weighting, zmp))
+        out.append(
+            _config(i, model, n, t, s, lam, p, d, w, task, g, seed, duration, weighting, zmp)
+        )
     return out
 
 
@@ -415,25 +441,54 @@ def configs_from_dicts(items: Sequence[dict]) -> list[EpisodeConfig]:
     """
     items = list(items)
     if not items:
-        raise ValueError("the list of configurations is empty: give at least one, e.g. "
-                         '[{"samples": 32, "task": "reach"}].')
-    known = {"model", "samples", "horizon", "sigma", "temperature", "kp", "kd", "weights",
-             "task", "goal", "seed", "duration", "weighting", "zmp"}
+        raise ValueError(
+            "the list of configurations is empty: give at least one, e.g. "
+            '[{"samples": 32, "task": "reach"}].'
+        )
+    known = {
+        "model",
+        "samples",
+        "horizon",
+        "sigma",
+        "temperature",
+        "kp",
+        "kd",
+        "weights",
+        "task",
+        "goal",
+        "seed",
+        "duration",
+        "weighting",
+        "zmp",
+    }
     out = []
     for i, d in enumerate(items):
         if not isinstance(d, dict):
             raise ValueError(f"configuration {i} is {d!r}; expected a dict.")
         bad = set(d) - known
         if bad:
-            raise ValueError(f"configuration {i}: unknown keys {sorted(bad)}; known: "
-                             f"{sorted(known)}.")
-        out.append(_config(
-            i, d.get("model", "planar_leg"), d.get("samples", 100), d.get("horizon", 5),
-            d.get("sigma", 0.05), d.get("temperature", 0.5), d.get("kp", _KP),
-            d.get("kd", _KD), d.get("weights", {}), d.get("task", "reach"), d.get("goal"),
-            d.get("seed", 0), d.get("duration", 1.0), d.get("weighting", "trajectory"),
-            d.get("zmp", "smooth"),
-        ))
+            raise ValueError(
+                f"configuration {i}: unknown keys {sorted(bad)}; known: {sorted(known)}."
+            )
+        out.append(
+            _config(
+                i,
+                d.get("model", "planar_leg"),
+                d.get("samples", 100),
+                d.get("horizon", 5),
+                d.get("sigma", 0.05),
+                d.get("temperature", 0.5),
+                d.get("kp", _KP),
+                d.get("kd", _KD),
+                d.get("weights", {}),
+                d.get("task", "reach"),
+                d.get("goal"),
+                d.get("seed", 0),
+                d.get("duration", 1.0),
+                d.get("weighting", "trajectory"),
+                d.get("zmp", "smooth"),
+            )
+        )
     return out
 
 
@@ -541,8 +596,10 @@ def _batch_params(configs: Sequence[EpisodeConfig], dtype):
     from mppi_jax.controller import ControllerParams
 
     base_w = CostWeights()
-    w = {n: np.array([dict(c.weights).get(n, getattr(base_w, n)) for c in configs], dtype)
-         for n in _WEIGHT_NAMES}
+    w = {
+        n: np.array([dict(c.weights).get(n, getattr(base_w, n)) for c in configs], dtype)
+        for n in _WEIGHT_NAMES
+    }
     nu = len(configs[0].kp)
     params = ControllerParams(
         goal=np.array([c.goal for c in configs], dtype),
@@ -567,8 +624,9 @@ def _time_within(t: np.ndarray, err: np.ndarray, tol: float) -> np.ndarray:
     n = err.shape[1]
     any_bad = bad.any(axis=1)
     last_bad = n - 1 - np.argmax(bad[:, ::-1], axis=1)
-    out = np.where(any_bad, np.where(last_bad == n - 1, np.nan, t[np.minimum(last_bad + 1,
-                                                                               n - 1)]), t[0])
+    out = np.where(
+        any_bad, np.where(last_bad == n - 1, np.nan, t[np.minimum(last_bad + 1, n - 1)]), t[0]
+    )
     return out.astype(float)
 
 
@@ -650,34 +708,36 @@ def episode_metrics(out: dict, configs: Sequence[EpisodeConfig], dt: float, star
         fin_m = margin[i][np.isfinite(margin[i])]
         cost = o["best_cost"][i][np.isfinite(o["best_cost"][i])]
         mcost = o["mean_cost"][i][np.isfinite(o["mean_cost"][i])]
-        rows.append({
-            "criteria": "reach" if reachable else "unreachable",
-            "success": bool(success),
-            "final_error": _f(err[i, -1]),
-            "final_x": _f(bp[i, -1, 0]),
-            "final_z": _f(bp[i, -1, 1]),
-            "time_to_converge": _f(ttc),
-            "closest_x": _f(closest[i, 0]),
-            "closest_z": _f(closest[i, 1]),
-            "final_dist_closest": _f(dist_c[i, -1]),
-            "max_dist_closest_last_second": _f(np.max(dist_c[i][last])),
-            "contact_violations": int(np.sum(no_contact[i] | slipping[i] | lifting[i])),
-            "ticks_no_contact": int(np.sum(no_contact[i])),
-            "ticks_slip": int(np.sum(slipping[i])),
-            "ticks_lift": int(np.sum(lifting[i])),
-            "total_slip": _f(np.max(slip[i])),
-            "max_lift": _f(np.max(lift[i])),
-            "zmp_violations": int(np.sum(zmp_bad[i])),
-            "zmp_margin": _f(np.min(fin_m)) if fin_m.size else None,
-            "peak_torque": _f(np.max(o["tau_abs"][i])),
-            "peak_torque_frac": _f(np.max(o["tau_frac"][i])),
-            "cost_per_tick": _f(np.mean(cost)) if cost.size else None,
-            "mean_cost_per_tick": _f(np.mean(mcost)) if mcost.size else None,
-            "any_nan": bool(any_nan[i]),
-            "all_ok": bool(o["ok"][i].all()),
-            "fell": bool(fell[i]),
-            "ticks": int(n),
-        })
+        rows.append(
+            {
+                "criteria": "reach" if reachable else "unreachable",
+                "success": bool(success),
+                "final_error": _f(err[i, -1]),
+                "final_x": _f(bp[i, -1, 0]),
+                "final_z": _f(bp[i, -1, 1]),
+                "time_to_converge": _f(ttc),
+                "closest_x": _f(closest[i, 0]),
+                "closest_z": _f(closest[i, 1]),
+                "final_dist_closest": _f(dist_c[i, -1]),
+                "max_dist_closest_last_second": _f(np.max(dist_c[i][last])),
+                "contact_violations": int(np.sum(no_contact[i] | slipping[i] | lifting[i])),
+                "ticks_no_contact": int(np.sum(no_contact[i])),
+                "ticks_slip": int(np.sum(slipping[i])),
+                "ticks_lift": int(np.sum(lifting[i])),
+                "total_slip": _f(np.max(slip[i])),
+                "max_lift": _f(np.max(lift[i])),
+                "zmp_violations": int(np.sum(zmp_bad[i])),
+                "zmp_margin": _f(np.min(fin_m)) if fin_m.size else None,
+                "peak_torque": _f(np.max(o["tau_abs"][i])),
+                "peak_torque_frac": _f(np.max(o["tau_frac"][i])),
+                "cost_per_tick": _f(np.mean(cost)) if cost.size else None,
+                "mean_cost_per_tick": _f(np.mean(mcost)) if mcost.size else None,
+                "any_nan": bool(any_nan[i]),
+                "all_ok": bool(o["ok"][i].all()),
+                "fell": bool(fell[i]),
+                "ticks": int(n),
+            }
+        )
     return rows
 
 
@@ -787,8 +847,8 @@ def run_configs(
         q0 = np.asarray(robot.q0, float)
         start, start_arr = sim.mjx_start(robot, q0)
         size = (group_sizes or {}).get(static, len(members))
-        c_size = _default_chunk(size, n_dev) if chunk is None else int(
-            math.ceil(chunk / n_dev) * n_dev
+        c_size = (
+            _default_chunk(size, n_dev) if chunk is None else int(math.ceil(chunk / n_dev) * n_dev)
         )
         (fn, batch, repl), compile_s = _compiled(controller, n_ticks, sub, c_size, devices, q0)
         start_dev = jax.device_put(start_arr, repl)
@@ -807,15 +867,17 @@ def run_configs(
             for c, m in zip(part, metrics):
                 row = _config_row(c)
                 row.update(m)
-                row.update({
-                    "compile_s": round(compile_s, 3),
-                    "chunk_size": c_size,
-                    "chunk_wall_s": round(wall, 4),
-                    "wall_per_episode_s": wall / c_size,
-                    "device": label,
-                    "n_devices": n_dev,
-                    "process": jax.process_index(),
-                })
+                row.update(
+                    {
+                        "compile_s": round(compile_s, 3),
+                        "chunk_size": c_size,
+                        "chunk_wall_s": round(wall, 4),
+                        "wall_per_episode_s": wall / c_size,
+                        "device": label,
+                        "n_devices": n_dev,
+                        "process": jax.process_index(),
+                    }
+                )
                 chunk_rows.append(row)
             compile_s = 0.0
             rows.extend(chunk_rows)
@@ -870,8 +932,7 @@ class _Progress:
         rate = self.new / el if el > 0 and self.new else 0.0
         eta = (self.total - self.done) / rate if rate > 0 else float("nan")
         eta_s = f"eta {eta:5.0f} s" if math.isfinite(eta) else "eta    ? s"
-        line = (f"sweep [{bar:<30}] {self.done}/{self.total}  {rate:6.2f} ep/s  {eta_s}  "
-                f"{note}")
+        line = f"sweep [{bar:<30}] {self.done}/{self.total}  {rate:6.2f} ep/s  {eta_s}  {note}"
         sys.stderr.write(("\r" + line) if self.tty else line + "\n")
         sys.stderr.flush()
 
@@ -893,7 +954,11 @@ class SweepResult:
 
     def __init__(self, rows, new_rows, skipped, out, merged):
         self.rows, self.new_rows, self.skipped, self.out, self.merged = (
-            rows, new_rows, skipped, out, merged
+            rows,
+            new_rows,
+            skipped,
+            out,
+            merged,
         )
 
 
@@ -1063,14 +1128,16 @@ def run_sweep(
     """
     configs = list(configs)
     if not configs:
-        raise ValueError("no configurations: the sweep is empty (give at least one value per "
-                         "axis of the grid).")
+        raise ValueError(
+            "no configurations: the sweep is empty (give at least one value per axis of the grid)."
+        )
     keys = [c.key() for c in configs]
     if len(set(keys)) != len(keys):
-        raise ValueError("the sweep lists the same configuration twice; remove duplicates "
-                         "(e.g. repeated seeds or sigma values).")
-    if limit is not None and (isinstance(limit, bool) or not isinstance(limit, int)
-                              or limit < 0):
+        raise ValueError(
+            "the sweep lists the same configuration twice; remove duplicates "
+            "(e.g. repeated seeds or sigma values)."
+        )
+    if limit is not None and (isinstance(limit, bool) or not isinstance(limit, int) or limit < 0):
         raise ValueError(f"limit={limit!r} must be an integer >= 0 (or None: no limit).")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -1090,9 +1157,13 @@ def run_sweep(
     for c in mine:
         group_sizes[c.static()] = group_sizes.get(c.static(), 0) + 1
 
-    meta = {"versions": versions(), "episodes": len(configs), "share": len(mine),
-            "started": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-            "columns": list(COLUMNS)}
+    meta = {
+        "versions": versions(),
+        "episodes": len(configs),
+        "share": len(mine),
+        "started": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+        "columns": list(COLUMNS),
+    }
     (out / ("meta.json" if n_proc == 1 else f"meta-p{pid}.json")).write_text(
         json.dumps(meta, indent=2) + "\n"
     )
@@ -1123,8 +1194,9 @@ def run_sweep(
 
     try:
         if todo and (limit is None or limit > 0):
-            run_configs(todo, chunk=chunk, devices=devices, on_chunk=on_chunk,
-                        group_sizes=group_sizes)
+            run_configs(
+                todo, chunk=chunk, devices=devices, on_chunk=on_chunk, group_sizes=group_sizes
+            )
     except _Stop:
         pass
     finally:
@@ -1160,14 +1232,26 @@ def run_sweep(
 # Report: pictures and summary
 # --------------------------------------------------------------------------------------
 
-_HYPER = ("model", "samples", "horizon", "sigma", "temperature", "kp", "kd", "weights",
-          "duration", "weighting", "zmp")
+_HYPER = (
+    "model",
+    "samples",
+    "horizon",
+    "sigma",
+    "temperature",
+    "kp",
+    "kd",
+    "weights",
+    "duration",
+    "weighting",
+    "zmp",
+)
 
 
 def cheapest(rows: Sequence[dict]) -> dict | None:
     """The cheapest hyperparameter setting whose every episode (goals, seeds) succeeded.
 
-    Cheapest: lowest ``N * T``, then lowest median ``wall_per_episode_s``.
+    Cheapest: lowest ``N * T``, then lowest median ``wall_per_episode_s``. The report
+    applies it to each task (goal) apart.
 
     Returns:
       ``{"config": {...}, "episodes": k, "wall_per_episode_s": ...}`` or None.
@@ -1182,8 +1266,10 @@ def cheapest(rows: Sequence[dict]) -> dict | None:
         wall = float(np.median([r["wall_per_episode_s"] for r in rs]))
         cand = (rs[0]["samples"] * rs[0]["horizon"], wall)
         if best is None or cand < best[0]:
-            best = (cand, {"config": dict(zip(_HYPER, k)), "episodes": len(rs),
-                           "wall_per_episode_s": wall})
+            best = (
+                cand,
+                {"config": dict(zip(_HYPER, k)), "episodes": len(rs), "wall_per_episode_s": wall},
+            )
     return None if best is None else best[1]
 
 
@@ -1202,16 +1288,21 @@ def _summary_text(rows: Sequence[dict]) -> str:
             f"{(np.median(fe) * 1e3 if fe else float('nan')):15.2f} mm  "
             f"{np.median([r['wall_per_episode_s'] for r in rs]):15.3f} s"
         )
-    best = cheapest(rows)
-    if best is None:
-        lines.append("No configuration met the task criteria in all its episodes.")
-    else:
+    by_task: dict = {}
+    for r in rows:
+        label = r["task"] if r["task"] != "custom" else f"goal ({r['goal_x']:g}, {r['goal_z']:g})"
+        by_task.setdefault(label, []).append(r)
+    for label, rs in by_task.items():
+        best = cheapest(rs)
+        if best is None:
+            lines.append(f"{label}: no configuration met the task criteria in all its episodes.")
+            continue
         c = best["config"]
         lines.append(
-            f"Cheapest configuration meeting the task criteria (all {best['episodes']} of its "
-            f"episodes): N={c['samples']} T={c['horizon']} sigma={c['sigma']:g} "
-            f"lambda={c['temperature']:g} kp={c['kp']} kd={c['kd']} weights={c['weights']} "
-            f"({best['wall_per_episode_s']:.3f} s wall per episode)."
+            f"{label}: cheapest configuration meeting the task criteria (all "
+            f"{best['episodes']} of its episodes): N={c['samples']} T={c['horizon']} "
+            f"sigma={c['sigma']:g} lambda={c['temperature']:g} kp={c['kp']} kd={c['kd']} "
+            f"weights={c['weights']} ({best['wall_per_episode_s']:.3f} s wall per episode)."
         )
     return "\n".join(lines) + "\n"
 
@@ -1244,9 +1335,10 @@ def report(rows: Sequence[dict], out) -> list[Path]:
 
     ``heatmap_N_sigma.png`` and ``heatmap_N_T.png`` (success rate, and median final error,
     over all other parameters), ``compute_vs_N.png`` (median wall time per episode against N,
-    one line per T) and ``summary.txt`` (counts, a table per (N, T), the cheapest setting
-    that meets the task criteria: lowest N*T, then wall time). matplotlib (the ``plot``
-    extra) is imported here only; without it only ``summary.txt`` is written.
+    one line per T) and ``summary.txt`` (counts, a table per (N, T), and per task the
+    cheapest setting whose episodes all met the task criteria: lowest N*T, then wall time).
+    matplotlib (the ``plot`` extra) is imported here only; without it only ``summary.txt`` is
+    written.
 
     Returns:
       The paths written.
@@ -1260,18 +1352,33 @@ def report(rows: Sequence[dict], out) -> list[Path]:
         from matplotlib.backends.backend_agg import FigureCanvasAgg
         from matplotlib.figure import Figure
     except ImportError:
-        print("mppi-leg sweep: matplotlib is not installed (pip install '.[plot]'): no PNGs.",
-              file=sys.stderr)
+        print(
+            "mppi-leg sweep: matplotlib is not installed (pip install '.[plot]'): no PNGs.",
+            file=sys.stderr,
+        )
         return paths
     for yk, name in (("sigma", "heatmap_N_sigma.png"), ("horizon", "heatmap_N_T.png")):
         fig = Figure(figsize=(11, 4), layout="constrained")
         FigureCanvasAgg(fig)
         a1, a2 = fig.subplots(1, 2)
-        _heat(a1, rows, "samples", yk, lambda r: float(r["success"]), "success rate",
-              lambda v: f"{v:.0%}")
-        _heat(a2, rows, "samples", yk,
-              lambda r: None if r["final_error"] is None else r["final_error"] * 1e3,
-              "median final error [mm]", lambda v: f"{v:.1f}")
+        _heat(
+            a1,
+            rows,
+            "samples",
+            yk,
+            lambda r: float(r["success"]),
+            "success rate",
+            lambda v: f"{v:.0%}",
+        )
+        _heat(
+            a2,
+            rows,
+            "samples",
+            yk,
+            lambda r: None if r["final_error"] is None else r["final_error"] * 1e3,
+            "median final error [mm]",
+            lambda v: f"{v:.1f}",
+        )
         fig.savefig(out / name, dpi=100)
         paths.append(out / name)
     fig = Figure(figsize=(6, 4), layout="constrained")
@@ -1279,8 +1386,12 @@ def report(rows: Sequence[dict], out) -> list[Path]:
     ax = fig.subplots()
     for T in sorted({r["horizon"] for r in rows}):
         Ns = sorted({r["samples"] for r in rows if r["horizon"] == T})
-        w = [np.median([r["wall_per_episode_s"] for r in rows
-                        if r["horizon"] == T and r["samples"] == N]) for N in Ns]
+        w = [
+            np.median(
+                [r["wall_per_episode_s"] for r in rows if r["horizon"] == T and r["samples"] == N]
+            )
+            for N in Ns
+        ]
         ax.plot(Ns, w, "o-", label=f"T={T}")
     ax.set_xlabel("N (samples)")
     ax.set_ylabel("wall time per episode in a batch [s]")

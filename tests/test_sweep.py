@@ -23,11 +23,32 @@ import pytest
 from mppi_jax import cli, sim, sweep
 
 ROOT = Path(__file__).resolve().parents[1]
-GRID = dict(samples=[16], horizon=[5], sigma=[0.03, 0.05], tasks=["reach", "unreachable-up"],
-            seeds=[0, 1], duration=1.0)
+GRID = dict(
+    samples=[16],
+    horizon=[5],
+    sigma=[0.03, 0.05],
+    tasks=["reach", "unreachable-up"],
+    seeds=[0, 1],
+    duration=1.0,
+)
 CHUNK = 4
-CLI_GRID = ["--samples", "16", "--horizon", "5", "--sigma", "0.03", "0.05", "--task", "reach",
-            "unreachable-up", "--seeds", "0", "1", "--duration", "1"]
+CLI_GRID = [
+    "--samples",
+    "16",
+    "--horizon",
+    "5",
+    "--sigma",
+    "0.03",
+    "0.05",
+    "--task",
+    "reach",
+    "unreachable-up",
+    "--seeds",
+    "0",
+    "1",
+    "--duration",
+    "1",
+]
 # The two-device runs take chunks of 8 (4 episodes per device, as this process's chunks of
 # 4 on one device): XLA's CPU code for a per-device batch of 2 rounds differently from a
 # batch of 4 (seen: rows differed with chunks of 4 over two devices), and a closed loop
@@ -46,18 +67,35 @@ def _free_port() -> int:
 def _launch(out: Path, n_proc: int, n_dev: int, chunk: int) -> list[subprocess.Popen]:
     env = dict(os.environ, PYTHONPATH=str(ROOT), JAX_PLATFORMS="cpu")
     env["XLA_FLAGS"] = f"--xla_force_host_platform_device_count={n_dev}"
-    cmd = [sys.executable, "-m", "mppi_jax.cli", "sweep", *CLI_GRID, "--chunk", str(chunk),
-           "--out", str(out), "--no-progress", "--no-plots"]
+    cmd = [
+        sys.executable,
+        "-m",
+        "mppi_jax.cli",
+        "sweep",
+        *CLI_GRID,
+        "--chunk",
+        str(chunk),
+        "--out",
+        str(out),
+        "--no-progress",
+        "--no-plots",
+    ]
     if n_proc > 1:
         port = _free_port()
-        cmd += ["--distributed", "--coordinator", f"127.0.0.1:{port}", "--num-processes",
-                str(n_proc)]
+        cmd += [
+            "--distributed",
+            "--coordinator",
+            f"127.0.0.1:{port}",
+            "--num-processes",
+            str(n_proc),
+        ]
     procs = []
     for i in range(n_proc):
         extra = ["--process-id", str(i)] if n_proc > 1 else []
         log = open(out.parent / f"{out.name}-{i}.log", "w")  # noqa: SIM115
-        procs.append(subprocess.Popen(cmd + extra, cwd=ROOT, env=env, stdout=log,
-                                      stderr=subprocess.STDOUT))
+        procs.append(
+            subprocess.Popen(cmd + extra, cwd=ROOT, env=env, stdout=log, stderr=subprocess.STDOUT)
+        )
     return procs
 
 
@@ -145,8 +183,9 @@ def test_grid_and_keys(configs):
     again = sweep.grid(**GRID)
     assert [c.key() for c in again] == keys
     assert {c.static() for c in configs} == {("planar_leg", 16, 5, 1.0, "trajectory", "smooth")}
-    stance = sim.base_xz(cli.build_controller("planar_leg", 16, 5)[1].base,
-                         sweep._robot_and_base("planar_leg")[0].q0)
+    stance = sim.base_xz(
+        cli.build_controller("planar_leg", 16, 5)[1].base, sweep._robot_and_base("planar_leg")[0].q0
+    )
     np.testing.assert_allclose(configs[0].goal, cli.task_goal("reach", stance))
     assert configs[2].task == "unreachable-up" and configs[2].goal[1] == pytest.approx(0.85)
     cfg = sweep.configs_from_dicts([{"samples": 16, "goal": [0.1, 0.6], "seed": 3}])[0]
@@ -199,8 +238,9 @@ def test_rows(swept, configs):
         assert r["device"].startswith("cpu") and r["n_devices"] == 1 and r["process"] == 0
         assert r["chunk_size"] == CHUNK and r["wall_per_episode_s"] > 0
         assert not r["any_nan"] and not r["fell"] and r["all_ok"]
-        assert r["contact_violations"] >= max(r["ticks_no_contact"], r["ticks_slip"],
-                                              r["ticks_lift"])
+        assert r["contact_violations"] >= max(
+            r["ticks_no_contact"], r["ticks_slip"], r["ticks_lift"]
+        )
         assert r["contact_violations"] <= r["ticks_no_contact"] + r["ticks_slip"] + r["ticks_lift"]
         if r["ticks_no_contact"] or r["zmp_violations"]:
             assert not r["success"]
@@ -220,7 +260,8 @@ def test_rows(swept, configs):
         if r["success"]:
             assert r["total_slip"] < 1e-3 and r["time_to_converge"] <= 1.0
         assert r["success"] == (
-            r["time_to_converge"] is not None and r["zmp_violations"] == 0
+            r["time_to_converge"] is not None
+            and r["zmp_violations"] == 0
             and r["ticks_no_contact"] == 0
         )
     # The goal above the leg: the closest point it can hold is (0, 0.7465) (test_reach.py).
@@ -261,15 +302,24 @@ def test_resume_loses_nothing_redoes_nothing(swept, configs):
 def test_second_call_does_not_recompile(swept):
     """New traced values (sigma, lambda, gains, goal, weights, seed): the same program."""
     n0 = sweep.compile_count()
-    cfgs = sweep.grid(samples=[16], sigma=[0.04], temperature=[0.7], kp=[20.0], kd=[0.5],
-                      weights=[{"goal": 2e4}], tasks=[], goals=[(0.02, 0.65)], seeds=[5],
-                      duration=1.0)
+    cfgs = sweep.grid(
+        samples=[16],
+        sigma=[0.04],
+        temperature=[0.7],
+        kp=[20.0],
+        kd=[0.5],
+        weights=[{"goal": 2e4}],
+        tasks=[],
+        goals=[(0.02, 0.65)],
+        seeds=[5],
+        duration=1.0,
+    )
     rows = sweep.run_configs(cfgs, chunk=CHUNK)
     assert sweep.compile_count() == n0
     assert len(rows) == 1 and rows[0]["compile_s"] == 0.0
     assert rows[0]["kp"] == "20 20 20" and json.loads(rows[0]["weights"]) == {"goal": 20000.0}
     assert not rows[0]["any_nan"]
-    (fn, _, _), = [v for k, v in sweep._COMPILED.items() if k[3] == CHUNK]
+    ((fn, _, _),) = [v for k, v in sweep._COMPILED.items() if k[3] == CHUNK]
     assert callable(fn)
 
 
@@ -281,11 +331,14 @@ def test_report(swept):
     text = (out / "summary.txt").read_text()
     assert text.startswith("8 episodes")
     rows = swept["result"].merged
-    best = sweep.cheapest(rows)
-    if best is None:
-        assert "No configuration met the task criteria" in text
-    else:
-        assert f"N={best['config']['samples']} T=5" in text
+    for task in ("reach", "unreachable-up"):
+        best = sweep.cheapest([r for r in rows if r["task"] == task])
+        if best is None:
+            assert f"{task}: no configuration met the task criteria" in text
+        else:
+            c = best["config"]
+            assert f"{task}: cheapest configuration" in text
+            assert f"N={c['samples']} T=5 sigma={c['sigma']:g}" in text
     meta = json.loads((out / "meta.json").read_text())
     v = meta["versions"]
     assert v["jax"] == jax.__version__ and v["mujoco"] and v["mujoco_mjx"] and v["mppi_jax"]
@@ -294,15 +347,31 @@ def test_report(swept):
 
 def test_cheapest_picks_lowest_NT_then_time():
     def row(N, T, ok, wall, sigma=0.05):
-        return {"model": "m", "samples": N, "horizon": T, "sigma": sigma, "temperature": 0.5,
-                "kp": "30", "kd": "1", "weights": "{}", "duration": 1.0,
-                "weighting": "trajectory", "zmp": "smooth", "success": ok,
-                "wall_per_episode_s": wall}
+        return {
+            "model": "m",
+            "samples": N,
+            "horizon": T,
+            "sigma": sigma,
+            "temperature": 0.5,
+            "kp": "30",
+            "kd": "1",
+            "weights": "{}",
+            "duration": 1.0,
+            "weighting": "trajectory",
+            "zmp": "smooth",
+            "success": ok,
+            "wall_per_episode_s": wall,
+        }
 
-    rows = [row(16, 5, False, 0.1), row(16, 5, True, 0.1),  # one failed seed: not eligible
-            row(32, 5, True, 0.3), row(32, 5, True, 0.3),
-            row(16, 10, True, 0.2, sigma=0.03), row(16, 10, True, 0.2, sigma=0.03),
-            row(32, 5, True, 0.25, sigma=0.03)]
+    rows = [
+        row(16, 5, False, 0.1),
+        row(16, 5, True, 0.1),  # one failed seed: not eligible
+        row(32, 5, True, 0.3),
+        row(32, 5, True, 0.3),
+        row(16, 10, True, 0.2, sigma=0.03),
+        row(16, 10, True, 0.2, sigma=0.03),
+        row(32, 5, True, 0.25, sigma=0.03),
+    ]
     best = sweep.cheapest(rows)
     # Three settings have N*T = 160 and all their episodes succeeded; N=16 T=10 is fastest.
     assert best["config"]["samples"] == 16 and best["config"]["horizon"] == 10
@@ -321,7 +390,7 @@ def test_cli_sweep_limit_then_rest(swept, tmp_path, capsys):
     assert cli.main(args) == 0
     text = capsys.readouterr()
     assert "2 episodes run, 2 already done" in text.out
-    assert "Cheapest configuration" in text.out or "No configuration met" in text.out
+    assert "reach: cheapest configuration" in text.out or "reach: no configuration" in text.out
     assert "sweep [" in text.err  # the progress bar
     assert (out / "heatmap_N_sigma.png").is_file()
     rows = sweep.read_rows(out / "rows.jsonl")
@@ -364,10 +433,10 @@ def test_cross_check_mujoco_plant(swept, configs, index):
     tol = 2e-3 if cfg.task == "reach" else 1e-2
     row = _by_key(swept["result"].merged)[cfg.key()]
     _, controller = cli.build_controller(cfg.model, cfg.samples, cfg.horizon)
-    params = controller.make_params(goal=cfg.goal, sigma=cfg.sigma,
-                                    temperature=cfg.temperature, kp=cfg.kp, kd=cfg.kd)
-    log = sim.run_mujoco(controller, params, duration=cfg.duration,
-                         key=jax.random.key(cfg.seed))
+    params = controller.make_params(
+        goal=cfg.goal, sigma=cfg.sigma, temperature=cfg.temperature, kp=cfg.kp, kd=cfg.kd
+    )
+    log = sim.run_mujoco(controller, params, duration=cfg.duration, key=jax.random.key(cfg.seed))
     ref = sweep.metrics_from_log(log, cfg)
     assert ref["criteria"] == row["criteria"]
     assert ref["success"] == row["success"], (ref, row)
