@@ -447,7 +447,7 @@ def test_cross_check_mujoco_plant(swept, configs, index):
 
 
 def test_two_processes_two_devices_each(swept, background):
-    """Two processes x two devices: the same rows as one device in one process."""
+    """Two processes x two devices: the same rows as one device in one process, bit for bit."""
     out, procs = background
     _wait(procs, out)
     parts = [sweep.read_rows(out / f"rows-p{i}.jsonl") for i in range(2)]
@@ -462,7 +462,7 @@ def test_two_processes_two_devices_each(swept, background):
     ref = _by_key(swept["result"].merged)
     assert {r["key"] for r in merged} == set(ref)
     for r in merged:
-        _same_episode_values(r, ref[r["key"]])
+        _same_episode_values(r, ref[r["key"]], rtol=0, atol=0)  # bit-identical
     # The merge step from the part files gives the same table.
     again = sweep.merge(out)
     assert [r["key"] for r in again] == [r["key"] for r in merged]
