@@ -1277,21 +1277,28 @@ def _summary_text(rows: Sequence[dict]) -> str:
     n = len(rows)
     ok = sum(bool(r["success"]) for r in rows)
     lines = [f"{n} episodes, {ok} met the task criteria ({100.0 * ok / max(n, 1):.0f} %)."]
+
+    def label_of(r):
+        return r["task"] if r["task"] != "custom" else f"goal ({r['goal_x']:g}, {r['goal_z']:g})"
+
     by_nt: dict = {}
     for r in rows:
-        by_nt.setdefault((r["samples"], r["horizon"]), []).append(r)
-    lines.append("N     T   episodes  success  median final error  median wall/episode")
-    for (N, T), rs in sorted(by_nt.items()):
+        by_nt.setdefault((label_of(r), r["samples"], r["horizon"]), []).append(r)
+    w = max([len(k[0]) for k in by_nt] + [4])
+    lines.append(
+        f"{'task':<{w}}  N     T   episodes  success  median final error  median wall/episode"
+    )
+    for (label, N, T), rs in sorted(by_nt.items()):
         fe = [r["final_error"] for r in rs if r["final_error"] is not None]
+        rate = np.mean([r["success"] for r in rs])
         lines.append(
-            f"{N:<5} {T:<3} {len(rs):>8}  {np.mean([r['success'] for r in rs]):7.0%}  "
+            f"{label:<{w}}  {N:<5} {T:<3} {len(rs):>8}  {rate:7.0%}  "
             f"{(np.median(fe) * 1e3 if fe else float('nan')):15.2f} mm  "
             f"{np.median([r['wall_per_episode_s'] for r in rs]):15.3f} s"
         )
     by_task: dict = {}
     for r in rows:
-        label = r["task"] if r["task"] != "custom" else f"goal ({r['goal_x']:g}, {r['goal_z']:g})"
-        by_task.setdefault(label, []).append(r)
+        by_task.setdefault(label_of(r), []).append(r)
     for label, rs in by_task.items():
         best = cheapest(rs)
         if best is None:
@@ -1317,7 +1324,15 @@ def _heat(ax, rows, xk, yk, value, title, fmt):
             v = [a for a in v if a is not None]
             if v:
                 z[i, j] = np.mean(v) if title.startswith("success") else np.median(v)
-    im = ax.imshow(z, origin="lower", aspect="auto", cmap="viridis")
+    rate = title.startswith("success")
+    im = ax.imshow(
+        z,
+        origin="lower",
+        aspect="auto",
+        cmap="viridis",
+        vmin=0.0 if rate else None,
+        vmax=1.0 if rate else None,
+    )
     ax.set_xticks(range(len(xs)), [f"{x:g}" for x in xs])
     ax.set_yticks(range(len(ys)), [f"{y:g}" for y in ys])
     ax.set_xlabel(xk)
@@ -1333,12 +1348,12 @@ def _heat(ax, rows, xk, yk, value, title, fmt):
 def report(rows: Sequence[dict], out) -> list[Path]:
     """Writes the sweep's pictures and text summary into ``out``.
 
-    ``heatmap_N_sigma.png`` and ``heatmap_N_T.png`` (success rate, and median final error,
-    over all other parameters), ``compute_vs_N.png`` (median wall time per episode against N,
-    one line per T) and ``summary.txt`` (counts, a table per (N, T), and per task the
-    cheapest setting whose episodes all met the task criteria: lowest N*T, then wall time).
-    matplotlib (the ``plot`` extra) is imported here only; without it only ``summary.txt`` is
-    written.
+    ``heatmap_N_sigma.png`` and ``heatmap_N_T.png`` (per task, the success rate and the
+    median final error over all other parameters), ``compute_vs_N.png`` (median wall time
+    per episode against N, one line per T) and ``summary.txt`` (counts, a table per task and
+    (N, T), and per task the cheapest setting whose episodes all met the task criteria:
+    lowest N*T, then wall time). matplotlib (the ``plot`` extra) is imported here only;
+    without it only ``summary.txt`` is written.
 
     Returns:
       The paths written.
@@ -1357,28 +1372,34 @@ def report(rows: Sequence[dict], out) -> list[Path]:
             file=sys.stderr,
         )
         return paths
+    tasks: dict = {}
+    for r in rows:
+        label = r["task"] if r["task"] != "custom" else f"goal ({r['goal_x']:g}, {r['goal_z']:g})"
+        tasks.setdefault(label, []).append(r)
     for yk, name in (("sigma", "heatmap_N_sigma.png"), ("horizon", "heatmap_N_T.png")):
-        fig = Figure(figsize=(11, 4), layout="constrained")
+        # One row of panels per task: final errors of different goals do not mix.
+        fig = Figure(figsize=(11, 3.6 * len(tasks)), layout="constrained")
         FigureCanvasAgg(fig)
-        a1, a2 = fig.subplots(1, 2)
-        _heat(
-            a1,
-            rows,
-            "samples",
-            yk,
-            lambda r: float(r["success"]),
-            "success rate",
-            lambda v: f"{v:.0%}",
-        )
-        _heat(
-            a2,
-            rows,
-            "samples",
-            yk,
-            lambda r: None if r["final_error"] is None else r["final_error"] * 1e3,
-            "median final error [mm]",
-            lambda v: f"{v:.1f}",
-        )
+        axes = np.atleast_2d(fig.subplots(len(tasks), 2))
+        for (label, rs), (a1, a2) in zip(tasks.items(), axes):
+            _heat(
+                a1,
+                rs,
+                "samples",
+                yk,
+                lambda r: float(r["success"]),
+                f"success rate: {label}",
+                lambda v: f"{v:.0%}",
+            )
+            _heat(
+                a2,
+                rs,
+                "samples",
+                yk,
+                lambda r: None if r["final_error"] is None else r["final_error"] * 1e3,
+                f"median final error [mm]: {label}",
+                lambda v: f"{v:.1f}",
+            )
         fig.savefig(out / name, dpi=100)
         paths.append(out / name)
     fig = Figure(figsize=(6, 4), layout="constrained")
