@@ -1,0 +1,472 @@
+"""Hyperparameter sweeps (mppi_jax.sweep, `mppi-leg sweep`).
+
+One small grid (N=16, T=5, two sigmas, the reach task and the goal above the leg, two seeds,
+1 s episodes: 8 episodes in two chunks of 4) is compiled once in this process and shared by
+the tests through module-scoped fixtures. The multi-device and multi-process run needs its
+own processes (XLA_FLAGS must be set before jax is imported; jax.distributed once per
+process): two processes with two CPU devices each, started when the first test that needs
+the sweep runs, so that they compile while this process does. Each compiled episode takes
+one to two minutes to build on this 2-core CPU.
+"""
+
+import json
+import os
+import socket
+import subprocess
+import sys
+from pathlib import Path
+
+import jax
+import numpy as np
+import pytest
+
+from mppi_jax import cli, sim, sweep
+
+ROOT = Path(__file__).resolve().parents[1]
+GRID = dict(
+    samples=[16],
+    horizon=[5],
+    sigma=[0.03, 0.05],
+    tasks=["reach", "unreachable-up"],
+    seeds=[0, 1],
+    duration=1.0,
+)
+CHUNK = 4
+CLI_GRID = [
+    "--samples",
+    "16",
+    "--horizon",
+    "5",
+    "--sigma",
+    "0.03",
+    "0.05",
+    "--task",
+    "reach",
+    "unreachable-up",
+    "--seeds",
+    "0",
+    "1",
+    "--duration",
+    "1",
+]
+# The two-device runs take chunks of 8 (4 episodes per device, as this process's chunks of
+# 4 on one device): XLA's CPU code for a per-device batch of 2 rounds differently from a
+# batch of 4 (seen: rows differed with chunks of 4 over two devices), and a closed loop
+# amplifies the last bit.
+TWO_DEVICE_CHUNK = 8
+# Columns that depend on the run (timing, devices, processes), not on the episode.
+RUN_ONLY = set(sweep.RUN_COLUMNS)
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _launch(out: Path, n_proc: int, n_dev: int, chunk: int) -> list[subprocess.Popen]:
+    env = dict(os.environ, PYTHONPATH=str(ROOT), JAX_PLATFORMS="cpu")
+    env["XLA_FLAGS"] = f"--xla_force_host_platform_device_count={n_dev}"
+    cmd = [
+        sys.executable,
+        "-m",
+        "mppi_jax.cli",
+        "sweep",
+        *CLI_GRID,
+        "--chunk",
+        str(chunk),
+        "--out",
+        str(out),
+        "--no-progress",
+        "--no-plots",
+    ]
+    if n_proc > 1:
+        port = _free_port()
+        cmd += [
+            "--distributed",
+            "--coordinator",
+            f"127.0.0.1:{port}",
+            "--num-processes",
+            str(n_proc),
+        ]
+    procs = []
+    for i in range(n_proc):
+        extra = ["--process-id", str(i)] if n_proc > 1 else []
+        log = open(out.parent / f"{out.name}-{i}.log", "w")  # noqa: SIM115
+        procs.append(
+            subprocess.Popen(cmd + extra, cwd=ROOT, env=env, stdout=log, stderr=subprocess.STDOUT)
+        )
+    return procs
+
+
+def _wait(procs, out: Path, timeout=600):
+    for i, p in enumerate(procs):
+        try:
+            rc = p.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            for q in procs:
+                q.kill()
+            raise
+        log = (out.parent / f"{out.name}-{i}.log").read_text()
+        assert rc == 0, f"process {i} exited {rc}:\n{log[-4000:]}"
+
+
+@pytest.fixture(scope="module")
+def background(tmp_path_factory):
+    """Two processes (jax.distributed), each with two CPU devices, started in the background.
+
+    One run covers both the multi-device path (each process shards its chunks over its two
+    devices) and the multi-process one: a separate two-device run would be one more
+    compilation of the episode (about a minute here).
+    """
+    out = tmp_path_factory.mktemp("bg") / "two_by_two"
+    out.mkdir()
+    procs = _launch(out, n_proc=2, n_dev=2, chunk=TWO_DEVICE_CHUNK)
+    yield out, procs
+    for p in procs:
+        if p.poll() is None:
+            p.kill()
+
+
+@pytest.fixture(scope="module")
+def configs():
+    return sweep.grid(**GRID)
+
+
+class Interrupt(Exception):
+    pass
+
+
+@pytest.fixture(scope="module")
+def swept(background, configs, tmp_path_factory):
+    """The grid, interrupted after 3 rows (an exception from the row callback), then resumed."""
+    out = tmp_path_factory.mktemp("sweep")
+    seen = []
+
+    def stop_after_three(row):
+        seen.append(row["key"])
+        if len(seen) == 3:
+            raise Interrupt
+
+    n0 = sweep.compile_count()
+    with pytest.raises(Interrupt):
+        sweep.run_sweep(configs, out, chunk=CHUNK, on_row=stop_after_three, progress=False)
+    first = sweep.read_rows(out / "rows.jsonl")
+    second = sweep.run_sweep(configs, out, chunk=CHUNK, progress=False, plots=True)
+    return {
+        "out": out,
+        "first": first,
+        "result": second,
+        "compiles": sweep.compile_count() - n0,
+    }
+
+
+def _by_key(rows):
+    return {r["key"]: r for r in rows}
+
+
+def _same_episode_values(a: dict, b: dict, rtol=1e-5, atol=1e-7):
+    for k in sweep.CONFIG_COLUMNS + sweep.METRIC_COLUMNS:
+        va, vb = a[k], b[k]
+        if isinstance(va, float) and isinstance(vb, float):
+            assert va == pytest.approx(vb, rel=rtol, abs=atol), (k, va, vb)
+        else:
+            assert va == vb, (k, va, vb)
+
+
+def test_grid_and_keys(configs):
+    assert len(configs) == 8
+    assert [c.index for c in configs] == list(range(8))
+    keys = [c.key() for c in configs]
+    assert len(set(keys)) == 8 and all(len(k) == 16 for k in keys)
+    # Stable: the same values give the same key in a new grid; the index is not in it.
+    again = sweep.grid(**GRID)
+    assert [c.key() for c in again] == keys
+    assert {c.static() for c in configs} == {("planar_leg", 16, 5, 1.0, "trajectory", "smooth")}
+    stance = sim.base_xz(
+        cli.build_controller("planar_leg", 16, 5)[1].base, sweep._robot_and_base("planar_leg")[0].q0
+    )
+    np.testing.assert_allclose(configs[0].goal, cli.task_goal("reach", stance))
+    assert configs[2].task == "unreachable-up" and configs[2].goal[1] == pytest.approx(0.85)
+    cfg = sweep.configs_from_dicts([{"samples": 16, "goal": [0.1, 0.6], "seed": 3}])[0]
+    assert cfg.task == "custom" and cfg.goal == (0.1, 0.6) and cfg.kp == (30.0, 30.0, 15.0)
+
+
+@pytest.mark.parametrize(
+    "kw, needle",
+    [
+        ({"samples": []}, "samples is empty"),
+        ({"samples": [0]}, "samples=0 must be a positive integer"),
+        ({"horizon": [-5]}, "horizon=-5 must be a positive integer"),
+        ({"sigma": [0.0]}, "sigma=0.0 must be a finite number > 0"),
+        ({"temperature": [float("nan")]}, "temperature=nan"),
+        ({"duration": 0.0}, "duration=0.0"),
+        ({"tasks": ["jump"]}, "unknown task 'jump'"),
+        ({"tasks": [], "goals": [(0.1, 0.2, 0.3)]}, r"goal=\(0.1, 0.2, 0.3\) must .* \(2,\)"),
+        ({"tasks": [], "goals": []}, "tasks and goals are both empty"),
+        ({"weights": [{"gaol": 1.0}]}, "unknown cost weight 'gaol'"),
+        ({"kp": [(1.0, 2.0)]}, "kp=.*one per actuator"),
+        ({"model": "nope"}, "unknown model 'nope'"),
+    ],
+)
+def test_bad_input(kw, needle):
+    with pytest.raises(ValueError, match=needle):
+        sweep.grid(**{**GRID, **kw})
+
+
+def test_bad_run_arguments(configs, tmp_path):
+    with pytest.raises(ValueError, match="no configurations"):
+        sweep.run_sweep([], tmp_path)
+    with pytest.raises(ValueError, match="same configuration twice"):
+        sweep.run_sweep([configs[0], configs[0]], tmp_path)
+    with pytest.raises(ValueError, match="limit=-1"):
+        sweep.run_sweep(configs, tmp_path, limit=-1)
+    with pytest.raises(ValueError, match="the list of configurations is empty"):
+        sweep.configs_from_dicts([])
+    with pytest.raises(ValueError, match=r"unknown keys \['sample'\]"):
+        sweep.configs_from_dicts([{"sample": 16}])
+
+
+def test_rows(swept, configs):
+    res = swept["result"]
+    rows = res.merged
+    assert len(rows) == 8 and [r["index"] for r in rows] == list(range(8))
+    assert {r["key"] for r in rows} == {c.key() for c in configs}
+    for r in rows:
+        assert list(r) == list(sweep.COLUMNS)
+        assert r["ticks"] == 200 and r["samples"] == 16 and r["horizon"] == 5
+        assert r["device"].startswith("cpu") and r["n_devices"] == 1 and r["process"] == 0
+        assert r["chunk_size"] == CHUNK and r["wall_per_episode_s"] > 0
+        assert not r["any_nan"] and not r["fell"] and r["all_ok"]
+        assert r["contact_violations"] >= max(
+            r["ticks_no_contact"], r["ticks_slip"], r["ticks_lift"]
+        )
+        assert r["contact_violations"] <= r["ticks_no_contact"] + r["ticks_slip"] + r["ticks_lift"]
+        if r["ticks_no_contact"] or r["zmp_violations"]:
+            assert not r["success"]
+        assert 0 < r["peak_torque_frac"] <= 1.0 + 1e-6
+        assert r["peak_torque"] > 10.0  # holding the leg takes tens of N m
+        assert r["cost_per_tick"] is not None and r["cost_per_tick"] > 0
+        assert r["mean_cost_per_tick"] >= r["cost_per_tick"]
+        assert (r["total_slip"] >= sweep.SLIP_TOL) == (r["ticks_slip"] > 0)
+        assert (r["max_lift"] >= sweep.LIFT_TOL) == (r["ticks_lift"] > 0)
+    reach = [r for r in rows if r["task"] == "reach"]
+    up = [r for r in rows if r["task"] == "unreachable-up"]
+    assert all(r["criteria"] == "reach" for r in reach)
+    assert all(r["criteria"] == "unreachable" for r in up)
+    # The reach goal is 42 mm from the stance; within 1 s the base gets close to it.
+    for r in reach:
+        assert r["final_error"] < 0.01, r
+        if r["success"]:
+            assert r["total_slip"] < 1e-3 and r["time_to_converge"] <= 1.0
+        assert r["success"] == (
+            r["time_to_converge"] is not None
+            and r["zmp_violations"] == 0
+            and r["ticks_no_contact"] == 0
+        )
+    # The goal above the leg: the closest point it can hold is (0, 0.7465) (test_reach.py).
+    for r in up:
+        assert r["closest_x"] == pytest.approx(0.0, abs=2e-3)
+        assert r["closest_z"] == pytest.approx(0.7465, abs=2e-3)
+        assert r["final_error"] > 0.09  # the goal cannot be reached
+        assert r["success"] == (
+            r["max_dist_closest_last_second"] < sweep.SETTLE_TOL and r["ticks_no_contact"] == 0
+        )
+    # The CSV holds the same rows as the JSON lines.
+    import csv
+
+    with open(swept["out"] / "rows.csv") as f:
+        table = list(csv.DictReader(f))
+    assert [t["key"] for t in table] == [r["key"] for r in rows]
+    assert list(table[0]) == list(sweep.COLUMNS)
+
+
+def test_resume_loses_nothing_redoes_nothing(swept, configs):
+    first, res = swept["first"], swept["result"]
+    assert len(first) == 3  # the interrupted run kept the rows it had finished
+    assert res.skipped == 3 and res.new_rows == 5
+    assert len(res.rows) == 8
+    done_first = {r["key"] for r in first}
+    # The rerun ran exactly the missing five: the first three rows are untouched.
+    for r in first:
+        assert _by_key(res.rows)[r["key"]] == r
+    assert len(done_first | {r["key"] for r in res.rows}) == 8
+    # Resumed chunks are the first run's shapes: one program for both runs.
+    assert swept["compiles"] <= 1
+    # A third run finds everything done and runs nothing, compiling nothing.
+    n0 = sweep.compile_count()
+    again = sweep.run_sweep(configs, swept["out"], chunk=CHUNK, progress=False)
+    assert again.new_rows == 0 and again.skipped == 8 and sweep.compile_count() == n0
+
+
+def test_second_call_does_not_recompile(swept):
+    """New traced values (sigma, lambda, gains, goal, weights, seed): the same program."""
+    n0 = sweep.compile_count()
+    cfgs = sweep.grid(
+        samples=[16],
+        sigma=[0.04],
+        temperature=[0.7],
+        kp=[20.0],
+        kd=[0.5],
+        weights=[{"goal": 2e4}],
+        tasks=[],
+        goals=[(0.02, 0.65)],
+        seeds=[5],
+        duration=1.0,
+    )
+    rows = sweep.run_configs(cfgs, chunk=CHUNK)
+    assert sweep.compile_count() == n0
+    assert len(rows) == 1 and rows[0]["compile_s"] == 0.0
+    assert rows[0]["kp"] == "20 20 20" and json.loads(rows[0]["weights"]) == {"goal": 20000.0}
+    assert not rows[0]["any_nan"]
+    ((fn, _, _),) = [v for k, v in sweep._COMPILED.items() if k[3] == CHUNK]
+    assert callable(fn)
+
+
+def test_report(swept):
+    out = swept["out"]
+    for name in ("heatmap_N_sigma.png", "heatmap_N_T.png", "compute_vs_N.png"):
+        p = out / name
+        assert p.is_file() and p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", name
+    text = (out / "summary.txt").read_text()
+    assert text.startswith("8 episodes")
+    rows = swept["result"].merged
+    for task in ("reach", "unreachable-up"):
+        best = sweep.cheapest([r for r in rows if r["task"] == task])
+        if best is None:
+            assert f"{task}: no configuration met the task criteria" in text
+        else:
+            c = best["config"]
+            assert f"{task}: cheapest configuration" in text
+            assert f"N={c['samples']} T=5 sigma={c['sigma']:g}" in text
+    meta = json.loads((out / "meta.json").read_text())
+    v = meta["versions"]
+    assert v["jax"] == jax.__version__ and v["mujoco"] and v["mujoco_mjx"] and v["mppi_jax"]
+    assert v["local_devices"][0].startswith("cpu")
+
+
+def test_cheapest_picks_lowest_NT_then_time():
+    def row(N, T, ok, wall, sigma=0.05):
+        return {
+            "model": "m",
+            "samples": N,
+            "horizon": T,
+            "sigma": sigma,
+            "temperature": 0.5,
+            "kp": "30",
+            "kd": "1",
+            "weights": "{}",
+            "duration": 1.0,
+            "weighting": "trajectory",
+            "zmp": "smooth",
+            "success": ok,
+            "wall_per_episode_s": wall,
+        }
+
+    rows = [
+        row(16, 5, False, 0.1),
+        row(16, 5, True, 0.1),  # one failed seed: not eligible
+        row(32, 5, True, 0.3),
+        row(32, 5, True, 0.3),
+        row(16, 10, True, 0.2, sigma=0.03),
+        row(16, 10, True, 0.2, sigma=0.03),
+        row(32, 5, True, 0.25, sigma=0.03),
+    ]
+    best = sweep.cheapest(rows)
+    # Three settings have N*T = 160 and all their episodes succeeded; N=16 T=10 is fastest.
+    assert best["config"]["samples"] == 16 and best["config"]["horizon"] == 10
+    assert best["config"]["sigma"] == 0.03 and best["wall_per_episode_s"] == 0.2
+    assert best["episodes"] == 2
+    assert sweep.cheapest([row(16, 5, False, 0.1)]) is None
+
+
+def test_cli_sweep_limit_then_rest(swept, tmp_path, capsys):
+    """`mppi-leg sweep --limit 2` stops after 2 rows; the rerun adds the other 2 only."""
+    out = tmp_path / "cli"
+    n0 = sweep.compile_count()
+    args = ["sweep", *CLI_GRID, "--sigma", "0.03", "--chunk", str(CHUNK), "--out", str(out)]
+    assert cli.main([*args, "--limit", "2", "--no-plots"]) == 0
+    assert len(sweep.read_rows(out / "rows.jsonl")) == 2
+    assert cli.main(args) == 0
+    text = capsys.readouterr()
+    assert "2 episodes run, 2 already done" in text.out
+    assert "reach: cheapest configuration" in text.out or "reach: no configuration" in text.out
+    assert "sweep [" in text.err  # the progress bar
+    assert (out / "heatmap_N_sigma.png").is_file()
+    rows = sweep.read_rows(out / "rows.jsonl")
+    assert len(rows) == 4 and sweep.compile_count() == n0
+    ref = _by_key(swept["result"].merged)
+    for r in rows:
+        _same_episode_values(r, ref[r["key"]], rtol=0, atol=0)
+
+
+@pytest.mark.parametrize(
+    "args, needle",
+    [
+        (["--samples", "0"], "--samples: must be > 0; got '0'"),
+        (["--sigma", "-1"], "--sigma: must be > 0"),
+        (["--task", "jump"], "unknown task 'jump'"),
+        (["--weight", "gaol=1"], "unknown cost weight 'gaol'"),
+        (["--kp", "30,30"], "kp=.*one per actuator"),
+    ],
+)
+def test_cli_sweep_bad_args(args, needle, capsys, tmp_path):
+    with pytest.raises(SystemExit) as e:
+        cli.main(["sweep", "--out", str(tmp_path), *args])
+    assert e.value.code == 2
+    assert needle.split(".*")[0] in capsys.readouterr().err
+
+
+# Reach (sigma 0.03 seed 1, sigma 0.05 seed 0) and the goal above the leg (sigma 0.03 seed 1).
+@pytest.mark.parametrize("index", [1, 4, 3])
+def test_cross_check_mujoco_plant(swept, configs, index):
+    """The MJX-plant row against the MuJoCo C plant's episode of the same configuration.
+
+    Both plants are built from the same MjModel (the same soft contacts); they differ in
+    float precision and solver details and the controller's sampling then diverges. Stated
+    tolerance: the same success and criteria, no tick without contact; final base positions
+    within 2 mm on the reach task (as test_sim.py's check; the base has converged) and within
+    1 cm on the goal above the leg, where after 1 s the base is still moving up along the
+    knee-stop arc (seen: 5.3 mm apart).
+    """
+    cfg = configs[index]
+    tol = 2e-3 if cfg.task == "reach" else 1e-2
+    row = _by_key(swept["result"].merged)[cfg.key()]
+    _, controller = cli.build_controller(cfg.model, cfg.samples, cfg.horizon)
+    params = controller.make_params(
+        goal=cfg.goal, sigma=cfg.sigma, temperature=cfg.temperature, kp=cfg.kp, kd=cfg.kd
+    )
+    log = sim.run_mujoco(controller, params, duration=cfg.duration, key=jax.random.key(cfg.seed))
+    ref = sweep.metrics_from_log(log, cfg)
+    assert ref["criteria"] == row["criteria"]
+    assert ref["success"] == row["success"], (ref, row)
+    assert ref["final_error"] == pytest.approx(row["final_error"], abs=tol)
+    gap = np.hypot(ref["final_x"] - row["final_x"], ref["final_z"] - row["final_z"])
+    assert gap < tol, gap
+    assert ref["ticks_no_contact"] == row["ticks_no_contact"] == 0
+
+
+def test_two_processes_two_devices_each(swept, background):
+    """Two processes x two devices: the same rows as one device in one process, bit for bit."""
+    out, procs = background
+    _wait(procs, out)
+    parts = [sweep.read_rows(out / f"rows-p{i}.jsonl") for i in range(2)]
+    assert [len(p) for p in parts] == [4, 4]
+    for i in range(2):
+        # Process i took the configurations i, i + 2, ... and ran them on its two devices.
+        assert [r["index"] for r in parts[i]] == [i, i + 2, i + 4, i + 6]
+        assert all(r["process"] == i and r["n_devices"] == 2 for r in parts[i])
+        assert all(r["chunk_size"] == TWO_DEVICE_CHUNK for r in parts[i])
+    merged = sweep.read_rows(out / "rows.jsonl")  # written by process 0
+    assert [r["index"] for r in merged] == list(range(8))
+    ref = _by_key(swept["result"].merged)
+    assert {r["key"] for r in merged} == set(ref)
+    for r in merged:
+        _same_episode_values(r, ref[r["key"]], rtol=0, atol=0)  # bit-identical
+    # The merge step from the part files gives the same table.
+    again = sweep.merge(out)
+    assert [r["key"] for r in again] == [r["key"] for r in merged]
+    meta = json.loads((out / "meta-p1.json").read_text())["versions"]
+    assert meta["process_count"] == 2 and meta["process_index"] == 1
+    assert meta["device_count"] == 4 and len(meta["local_devices"]) == 2
+    assert json.loads((out / "meta.json").read_text())["share"] == 8
