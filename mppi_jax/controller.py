@@ -263,16 +263,33 @@ def make_controller(robot: Robot, config: ControllerConfig | None = None) -> Con
     # The capture-point criterion holds when the ground is the only support; a rail that holds
     # the base pitch also carries moments, so there the ZMP is not tied to the CoM motion.
     use_capture = base.pitch >= 0
+    total_mass = float(np.sum(m.body_mass))
     T = config.horizon
 
     def stage_cost(params, x, out, frames, k):
         w = params.weights
         p, v, pitch, pitch_rate = _base_coords(base, x.q, x.qd)
         cq = contact_quantities(robot, out.wrench, frames)
+        if use_capture:
+            # Keep the goal-seeking velocity from carrying the capture point past the sole
+            # shrunk by the capture margin (world x; the planar foot's x axis is +-world x).
+            p0, R0 = frames[0]
+            heel, toe = robot.sole
+            ends = p0[0] + R0[0, 0] * jnp.stack([heel + w.capture_margin, toe - w.capture_margin])
+            v_lo, v_hi = C.capture_velocity_bounds(out.com, jnp.min(ends), jnp.max(ends), p0[2])
+            v_star = C.goal_velocity(p, params.goal, w.approach_gain, w.max_speed, v_lo, v_hi)
+            a_com = (R0 @ cq.force)[0] / total_mass
+            accel = w.accel * C.accel_error(a_com, out.com_vel[0], v_star[0], w.accel_gain)
+        else:
+            v_lo, v_hi = -jnp.inf, jnp.inf
+            accel = 0.0
         track = (
-            w.goal * C.goal_error(p, params.goal)
-            + w.velocity * C.velocity_error(p, v, params.goal, w.approach_gain, w.max_speed)
-            + w.pitch * (jnp.square(pitch) + 0.01 * jnp.square(pitch_rate))
+            w.goal * C.goal_error(p, params.goal, w.goal_delta)
+            + w.velocity
+            * C.velocity_error(p, v, params.goal, w.approach_gain, w.max_speed, v_lo, v_hi)
+            + accel
+            + w.pitch * jnp.square(pitch)
+            + w.pitch_rate * jnp.square(pitch_rate + w.pitch_gain * pitch)
         )
         track = track * jnp.where(k == T - 1, w.terminal, 1.0)
         if use_capture:
@@ -296,13 +313,16 @@ def make_controller(robot: Robot, config: ControllerConfig | None = None) -> Con
     a_hi = jnp.asarray(q_hi[act], robot.dtype)
 
     def stops_at(q):
-        """(nv,) mask of the actuated joints resting on a stop at ``q``."""
+        """(nv,) mask of the actuated joints resting on a stop at ``q``, and (nu,) their side
+        (+1 lower stop, -1 upper stop, 0 none)."""
         qa = q[act]
-        on = (qa <= a_lo + STOP_BAND) | (qa >= a_hi - STOP_BAND)
-        return jnp.zeros(robot.nv, q.dtype).at[act].set(on.astype(q.dtype))
+        lo_on, hi_on = qa <= a_lo + STOP_BAND, qa >= a_hi - STOP_BAND
+        on = lo_on | hi_on
+        side = lo_on.astype(q.dtype) - hi_on.astype(q.dtype)
+        return jnp.zeros(robot.nv, q.dtype).at[act].set(on.astype(q.dtype)), side
 
     def rollout(ctx, u):
-        params, x0, tau_ff, frames, on_stop = ctx
+        params, x0, tau_ff, frames, on_stop, side = ctx
         lo = jnp.asarray(robot.tau_limits[:, 0], u.dtype)
         hi = jnp.asarray(robot.tau_limits[:, 1], u.dtype)
 
@@ -313,6 +333,9 @@ def make_controller(robot: Robot, config: ControllerConfig | None = None) -> Con
                 x1, out = step(robot, x, tau, dt, held=on_stop if with_stops else None)
                 c, bad = stage_cost(params, x1, out, frames, k)
                 c = c + params.weights.effort * C.effort(u_k)
+                if with_stops:
+                    w = params.weights
+                    c = c + w.stop_press * C.stop_press(u_k, side, w.stop_margin)
                 return x1, (c, bad)
 
             def run(u):
@@ -343,8 +366,8 @@ def make_controller(robot: Robot, config: ControllerConfig | None = None) -> Con
             u_min=lim[:, 0] - tau_ff,
             u_max=lim[:, 1] - tau_ff,
         )
-        on_stop = stops_at(q) if config.joint_stops else None
-        ctx = (params, x0, tau_ff, frames, on_stop)
+        on_stop, side = stops_at(q) if config.joint_stops else (None, None)
+        ctx = (params, x0, tau_ff, frames, on_stop, side)
         # Re-express the warm-started corrections within the current limits.
         ms = state.mppi._replace(mean=jnp.clip(state.mppi.mean, mp.u_min, mp.u_max))
         u0, ms, info = mppi.step(mcfg, mp, ms, rollout, ctx)

@@ -20,12 +20,16 @@ __all__ = [
     "ZMP_PENALTIES",
     "goal_error",
     "velocity_error",
+    "goal_velocity",
     "zmp_indicator",
     "zmp_smooth",
     "capture_point",
+    "capture_velocity_bounds",
+    "accel_error",
     "unilateral",
     "friction_cone",
     "effort",
+    "stop_press",
     "joint_limits",
 ]
 
@@ -38,8 +42,17 @@ class CostWeights(NamedTuple):
 
     Attributes:
       goal: on the squared base position error [1/m^2].
+      goal_delta: beyond this distance the goal term grows linearly instead of
+        quadratically (pseudo-Huber; ``inf``: plain quadratic) [m]. Bounds the pull of an
+        unreachable goal, so that it cannot outweigh the balance terms.
       pitch: on the squared base pitch (free-pitch models) [1/rad^2].
+      pitch_rate: on the squared error of the base pitch rate from the pitch-seeking rate
+        ``-pitch_gain * pitch`` (free-pitch models) [s^2/rad^2].
+      pitch_gain: gain of the pitch-seeking rate [1/s].
       velocity: on the squared error from the goal-seeking base velocity [s^2/m^2].
+      accel: on the squared error of the horizontal centre-of-mass acceleration from
+        ``-accel_gain (v_com - v*)`` (free-base models; see :func:`accel_error`) [s^4/m^2].
+      accel_gain: rate at which that asks the CoM velocity to follow ``v*`` [1/s].
       terminal: multiplies the goal, pitch and velocity terms at the last step.
       zmp: on the ZMP term (the seed: 1000).
       capture: on the capture-point term (same shape as the ZMP term; see
@@ -48,6 +61,10 @@ class CostWeights(NamedTuple):
       friction: on the squared excess of |ft|/fz over ``mu``.
       effort: on the squared torque correction [1/(N m)^2].
       limits: on the squared joint-limit violation (inside a margin) [1/rad^2].
+      stop_press: on the squared shortfall of the torque with which a joint resting on its
+        stop presses into it (see :func:`stop_press`) [1/(N m)^2].
+      stop_margin: the torque beyond the static holding torque with which a joint on its stop
+        must press into it [N m].
       fz_min: normal force the foot must keep [N].
       mu: friction coefficient the foot may use (below the plant's, for margin).
       zmp_margin: distance the ZMP keeps from the sole's edges [m].
@@ -58,8 +75,13 @@ class CostWeights(NamedTuple):
     """
 
     goal: jax.Array = 1.0e4
+    goal_delta: jax.Array = 0.02
     pitch: jax.Array = 1.0e3
+    pitch_rate: jax.Array = 1000.0
+    pitch_gain: jax.Array = 4.0
     velocity: jax.Array = 2.0e3
+    accel: jax.Array = 2000.0
+    accel_gain: jax.Array = 10.0
     terminal: jax.Array = 5.0
     zmp: jax.Array = 1000.0
     capture: jax.Array = 1000.0
@@ -67,21 +89,33 @@ class CostWeights(NamedTuple):
     friction: jax.Array = 1.0e4
     effort: jax.Array = 0.0
     limits: jax.Array = 1.0e5
+    stop_press: jax.Array = 10.0
+    stop_margin: jax.Array = 3.0
     fz_min: jax.Array = 15.0
     mu: jax.Array = 0.6
     zmp_margin: jax.Array = 0.01
-    capture_margin: jax.Array = 0.05
+    capture_margin: jax.Array = 0.02
     limit_margin: jax.Array = 0.05
     approach_gain: jax.Array = 4.0
     max_speed: jax.Array = 0.15
 
 
-def goal_error(p: jax.Array, goal: jax.Array) -> jax.Array:
-    """Squared distance of the base position from its goal [m^2]."""
-    return jnp.sum(jnp.square(p - goal))
+def goal_error(p: jax.Array, goal: jax.Array, delta=jnp.inf) -> jax.Array:
+    """Squared distance of the base position from its goal [m^2], pseudo-Huber beyond ``delta``.
+
+    Per component ``e``: ``2 delta^2 (sqrt(1 + e^2 / delta^2) - 1)``, which is ``e^2`` near the
+    goal and ``2 delta |e|`` far from it (slope capped at ``2 delta``); ``delta = inf`` gives
+    ``|e|^2`` exactly. Per component, so that a far, unreachable component (the height of a
+    goal above the leg) does not flatten the one that can still be met (the x along the top
+    of the workspace).
+    """
+    e2 = jnp.square(p - goal)
+    d2 = jnp.square(jnp.where(jnp.isfinite(delta), delta, 1.0))
+    huber = 2.0 * d2 * (jnp.sqrt(1.0 + e2 / d2) - 1.0)
+    return jnp.sum(jnp.where(jnp.isfinite(delta), huber, e2))
 
 
-def velocity_error(p, v, goal, gain, max_speed) -> jax.Array:
+def velocity_error(p, v, goal, gain, max_speed, x_lo=-jnp.inf, x_hi=jnp.inf) -> jax.Array:
     """Squared error of the base velocity from a goal-seeking velocity field [m^2/s^2].
 
     The field ``v* = -gain (p - goal)``, each component capped at ``max_speed``, makes a short
@@ -89,9 +123,16 @@ def velocity_error(p, v, goal, gain, max_speed) -> jax.Array:
     more than its position, so a position-only cost barely ranks the samples. The cap is per
     component so that a direction that cannot be followed (an unreachable goal's radial part)
     does not shrink the one that can (sliding along the edge of the reachable set).
+    ``x_lo <= v*_x <= x_hi`` further bounds its x component (the balance-consistent bounds
+    of :func:`capture_velocity_bounds`, on a free base).
     """
+    return jnp.sum(jnp.square(v - goal_velocity(p, goal, gain, max_speed, x_lo, x_hi)))
+
+
+def goal_velocity(p, goal, gain, max_speed, x_lo=-jnp.inf, x_hi=jnp.inf) -> jax.Array:
+    """The goal-seeking velocity ``v*`` of :func:`velocity_error` [m/s]."""
     v_star = jnp.clip(-gain * (p - goal), -max_speed, max_speed)
-    return jnp.sum(jnp.square(v - v_star))
+    return v_star.at[0].set(jnp.clip(v_star[0], x_lo, x_hi))
 
 
 def zmp_indicator(distance: jax.Array, margin=0.0) -> jax.Array:
@@ -121,6 +162,33 @@ def capture_point(com: jax.Array, com_vel: jax.Array, ground_z, gravity=9.81) ->
     return com[0] + com_vel[0] / jnp.sqrt(gravity / h)
 
 
+def capture_velocity_bounds(com, x_lo, x_hi, ground_z, gravity=9.81):
+    """Bounds ``(lo, hi)`` on the horizontal velocity that keep the capture point in ``[x_lo, x_hi]``.
+
+    ``com_x + v / omega`` inside ``[x_lo, x_hi]`` (world x) for ``v`` in
+    ``[omega (x_lo - com_x), omega (x_hi - com_x)]``: a goal-seeking velocity clipped to these
+    asks for no motion once the centre of mass is at the edge of the (shrunk) support region,
+    and for motion back when it is past it, instead of pulling the base on towards a goal
+    beyond it.
+    """
+    h = jnp.maximum(com[2] - ground_z, 1e-3)
+    omega = jnp.sqrt(gravity / h)
+    return omega * (x_lo - com[0]), omega * (x_hi - com[0])
+
+
+def accel_error(a, v, v_star, gain) -> jax.Array:
+    """Squared error of an acceleration from ``-gain (v - v_star)`` [m^2/s^4].
+
+    One derivative further than :func:`velocity_error`, for the same reason: the horizontal
+    acceleration of the centre of mass is the contact force over the mass, which a torque
+    changes at once, while over a 25 ms horizon the ankle torque that balances a free base
+    barely moves its velocity (noise on the hip, which swings the light torso, then ranks
+    the samples instead). Asking the CoM to brake towards ``v*`` (the balance-bounded
+    goal-seeking velocity) is what a capture-point controller does through the ZMP.
+    """
+    return jnp.square(a - (-gain * (v - v_star)))
+
+
 def unilateral(fz: jax.Array, fz_min) -> jax.Array:
     """Squared shortfall of the normal force below ``fz_min`` [N^2] (contact must push)."""
     return jnp.square(jnp.maximum(fz_min - fz, 0.0))
@@ -129,6 +197,24 @@ def unilateral(fz: jax.Array, fz_min) -> jax.Array:
 def friction_cone(ratio: jax.Array, mu) -> jax.Array:
     """Squared excess of the friction ratio ``|ft| / fz`` over ``mu``."""
     return jnp.square(jnp.maximum(ratio - mu, 0.0))
+
+
+def stop_press(u, side, margin) -> jax.Array:
+    """Squared shortfall of the press of joints on a stop [(N m)^2].
+
+    ``side`` is +1 for a joint on its lower stop, -1 on its upper stop, 0 otherwise; ``u`` the
+    torque correction about the static holding torque. A model that holds such a joint still
+    (a bilateral constraint) cannot tell the joint's torque from the stop's reaction, since
+    both act on the same dof; the plant's stop is unilateral and lets go as soon as the
+    torque stops pushing into it. This asks for ``-4 margin <= side * u <= -margin``:
+    pressing at least ``margin`` harder than the holding torque, and not so much harder that
+    the mean correction wanders off towards the torque limit (inside the band the cost is 0,
+    the stop carries the difference).
+    """
+    s = side * u
+    short = jnp.maximum(s + margin, 0.0)
+    excess = jnp.maximum(-s - 4.0 * margin, 0.0)
+    return jnp.sum((jnp.square(short) + jnp.square(excess)) * jnp.abs(side))
 
 
 def effort(tau: jax.Array) -> jax.Array:
