@@ -279,7 +279,9 @@ def make_controller(robot: Robot, config: ControllerConfig | None = None) -> Con
             v_lo, v_hi = C.capture_velocity_bounds(out.com, jnp.min(ends), jnp.max(ends), p0[2])
             v_star = C.goal_velocity(p, params.goal, w.approach_gain, w.max_speed, v_lo, v_hi)
             a_com = (R0 @ cq.force)[0] / total_mass
-            accel = w.accel * C.accel_error(a_com, out.com_vel[0], v_star[0], w.accel_gain)
+            accel = w.accel * C.accel_error(
+                a_com, out.com_vel[0], v_star[0], w.accel_gain, w.accel_deadband
+            )
         else:
             v_lo, v_hi = -jnp.inf, jnp.inf
             accel = 0.0

@@ -53,6 +53,7 @@ class CostWeights(NamedTuple):
       accel: on the squared error of the horizontal centre-of-mass acceleration from
         ``-accel_gain (v_com - v*)`` (free-base models; see :func:`accel_error`) [s^4/m^2].
       accel_gain: rate at which that asks the CoM velocity to follow ``v*`` [1/s].
+      accel_deadband: acceleration errors below this cost nothing [m/s^2].
       terminal: multiplies the goal, pitch and velocity terms at the last step.
       zmp: on the ZMP term (the seed: 1000).
       capture: on the capture-point term (same shape as the ZMP term; see
@@ -71,7 +72,7 @@ class CostWeights(NamedTuple):
       capture_margin: distance the capture point keeps from the sole's edges [m].
       limit_margin: distance the joints keep from their limits [rad].
       approach_gain: gain of the goal-seeking base velocity ``-k (p - goal)`` [1/s].
-      max_speed: cap of each component of the goal-seeking base velocity [m/s].
+      max_speed: cap of the norm of the goal-seeking base velocity [m/s].
     """
 
     goal: jax.Array = 1.0e4
@@ -80,8 +81,9 @@ class CostWeights(NamedTuple):
     pitch_rate: jax.Array = 1000.0
     pitch_gain: jax.Array = 4.0
     velocity: jax.Array = 2.0e3
-    accel: jax.Array = 2000.0
+    accel: jax.Array = 500.0
     accel_gain: jax.Array = 10.0
+    accel_deadband: jax.Array = 0.3
     terminal: jax.Array = 5.0
     zmp: jax.Array = 1000.0
     capture: jax.Array = 1000.0
@@ -103,36 +105,45 @@ class CostWeights(NamedTuple):
 def goal_error(p: jax.Array, goal: jax.Array, delta=jnp.inf) -> jax.Array:
     """Squared distance of the base position from its goal [m^2], pseudo-Huber beyond ``delta``.
 
-    Per component ``e``: ``2 delta^2 (sqrt(1 + e^2 / delta^2) - 1)``, which is ``e^2`` near the
-    goal and ``2 delta |e|`` far from it (slope capped at ``2 delta``); ``delta = inf`` gives
-    ``|e|^2`` exactly. Per component, so that a far, unreachable component (the height of a
-    goal above the leg) does not flatten the one that can still be met (the x along the top
-    of the workspace).
+    ``2 delta^2 (sqrt(1 + |e|^2 / delta^2) - 1)``: ``|e|^2`` near the goal, ``2 delta |e|``
+    far from it (the slope is capped at ``2 delta``, so an unreachable goal cannot outweigh
+    the balance terms); ``delta = inf`` gives ``|e|^2`` exactly. On the Euclidean norm, so
+    that far away it still ranks by the distance Task 2's reference minimises.
     """
-    e2 = jnp.square(p - goal)
+    e2 = jnp.sum(jnp.square(p - goal))
     d2 = jnp.square(jnp.where(jnp.isfinite(delta), delta, 1.0))
     huber = 2.0 * d2 * (jnp.sqrt(1.0 + e2 / d2) - 1.0)
-    return jnp.sum(jnp.where(jnp.isfinite(delta), huber, e2))
+    return jnp.where(jnp.isfinite(delta), huber, e2)
 
 
 def velocity_error(p, v, goal, gain, max_speed, x_lo=-jnp.inf, x_hi=jnp.inf) -> jax.Array:
     """Squared error of the base velocity from a goal-seeking velocity field [m^2/s^2].
 
-    The field ``v* = -gain (p - goal)``, each component capped at ``max_speed``, makes a short
-    horizon see where the base should head: over 25 ms a torque changes the base velocity far
-    more than its position, so a position-only cost barely ranks the samples. The cap is per
-    component so that a direction that cannot be followed (an unreachable goal's radial part)
-    does not shrink the one that can (sliding along the edge of the reachable set).
-    ``x_lo <= v*_x <= x_hi`` further bounds its x component (the balance-consistent bounds
-    of :func:`capture_velocity_bounds`, on a free base).
+    The field ``v*`` (:func:`goal_velocity`) makes a short horizon see where the base should
+    head: over 25 ms a torque changes the base velocity far more than its position, so a
+    position-only cost barely ranks the samples.
     """
     return jnp.sum(jnp.square(v - goal_velocity(p, goal, gain, max_speed, x_lo, x_hi)))
 
 
 def goal_velocity(p, goal, gain, max_speed, x_lo=-jnp.inf, x_hi=jnp.inf) -> jax.Array:
-    """The goal-seeking velocity ``v*`` of :func:`velocity_error` [m/s]."""
-    v_star = jnp.clip(-gain * (p - goal), -max_speed, max_speed)
-    return v_star.at[0].set(jnp.clip(v_star[0], x_lo, x_hi))
+    """The goal-seeking velocity ``v* = -gain (p - goal)``, its norm capped at ``max_speed``.
+
+    The cap keeps the direction of ``-(p - goal)``, so that where the base cannot go on
+    towards an unreachable goal, what is left of ``v*`` along the edge of the reachable set
+    vanishes where the Euclidean distance to the goal is least (Task 2's closest point); a
+    per-component cap would point elsewhere and bias where the base settles.
+    ``x_lo <= v*_x <= x_hi`` (the balance bounds of :func:`capture_velocity_bounds`, on a free
+    base) clips the x component and scales the other one by as much, so that at the edge of
+    balance the field asks for no motion at all (rather than a sideways pull).
+    """
+    v = -gain * (p - goal)
+    n = jnp.sqrt(jnp.sum(jnp.square(v)))
+    v = v * jnp.minimum(1.0, max_speed / jnp.maximum(n, 1e-12))
+    vx = jnp.clip(v[0], x_lo, x_hi)
+    safe = jnp.where(jnp.abs(v[0]) > 1e-12, v[0], 1.0)
+    ratio = jnp.where(vx != v[0], jnp.clip(vx / safe, 0.0, 1.0), 1.0)
+    return jnp.concatenate([vx[None], v[1:] * ratio])
 
 
 def zmp_indicator(distance: jax.Array, margin=0.0) -> jax.Array:
@@ -176,7 +187,7 @@ def capture_velocity_bounds(com, x_lo, x_hi, ground_z, gravity=9.81):
     return omega * (x_lo - com[0]), omega * (x_hi - com[0])
 
 
-def accel_error(a, v, v_star, gain) -> jax.Array:
+def accel_error(a, v, v_star, gain, deadband=0.0) -> jax.Array:
     """Squared error of an acceleration from ``-gain (v - v_star)`` [m^2/s^4].
 
     One derivative further than :func:`velocity_error`, for the same reason: the horizontal
@@ -184,9 +195,11 @@ def accel_error(a, v, v_star, gain) -> jax.Array:
     changes at once, while over a 25 ms horizon the ankle torque that balances a free base
     barely moves its velocity (noise on the hip, which swings the light torso, then ranks
     the samples instead). Asking the CoM to brake towards ``v*`` (the balance-bounded
-    goal-seeking velocity) is what a capture-point controller does through the ZMP.
+    goal-seeking velocity) is what a capture-point controller does through the ZMP. Errors
+    within ``deadband`` cost nothing, so that the term brakes a drift without locking the
+    coupled motions the other joints need (the knee's, say, when the base goes down).
     """
-    return jnp.square(a - (-gain * (v - v_star)))
+    return jnp.square(jnp.maximum(jnp.abs(a + gain * (v - v_star)) - deadband, 0.0))
 
 
 def unilateral(fz: jax.Array, fz_min) -> jax.Array:

@@ -45,16 +45,17 @@ def _pose(robot: Robot, base, d, hip_knee, foot0, pitch=0.0):
     return q
 
 
-def static_feasible(robot: Robot, q: np.ndarray, mu: float = 1.0) -> bool:
+def static_feasible(robot: Robot, q: np.ndarray, mu: float = 1.0, margin: float = 0.0) -> bool:
     """Whether torques within limits hold pose ``q`` still on a flat, planted foot.
 
     Args:
       robot: the robot (a planar leg with a fx, fz, my contact frame).
       q: the pose ``(nq,)``.
       mu: friction coefficient the foot may use.
+      margin: the support region is the sole shrunk by this much at the heel and the toe [m].
 
     Returns:
-      True if a holding torque exists with fz > 0, the ZMP inside the sole and
+      True if a holding torque exists with fz > 0, the ZMP inside the (shrunk) sole and
       ``|fx| <= mu fz``.
     """
     m = robot.mj_model
@@ -83,7 +84,9 @@ def static_feasible(robot: Robot, q: np.ndarray, mu: float = 1.0) -> bool:
     rank = int(np.sum(sv > 1e-10 * sv[0]))
     N = vt[rank:].T  # null space, (nu + 3, k)
     nu = robot.nu
-    heel, toe = robot.sole
+    heel, toe = robot.sole[0] + margin, robot.sole[1] - margin
+    if heel >= toe:
+        raise ValueError(f"margin={margin} leaves no support region of the sole {robot.sole}.")
     # Linear constraints c @ x <= b.
     C, b = [], []
     for i in range(nu):
@@ -127,7 +130,14 @@ def static_feasible(robot: Robot, q: np.ndarray, mu: float = 1.0) -> bool:
 
 
 def closest_reachable(
-    robot: Robot, base, goal, *, mu: float = 1.0, coarse: float = 0.02, fine: float = 0.002
+    robot: Robot,
+    base,
+    goal,
+    *,
+    mu: float = 1.0,
+    margin: float = 0.0,
+    coarse: float = 0.02,
+    fine: float = 0.002,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Closest feasible base position (world ``(x, z)``) to ``goal``, and its pose.
 
@@ -136,6 +146,8 @@ def closest_reachable(
       base: its :class:`mppi_jax.controller.PlanarBase`.
       goal: the base goal world ``(x, z)`` [m].
       mu: friction coefficient the foot may use.
+      margin: safety margin of the support region (see :func:`static_feasible`) [m]; Task 2
+        uses :data:`mppi_jax.contact.SUPPORT_MARGIN`, the one the controller keeps.
       coarse: grid step of the first search over hip and knee angles [rad].
       fine: grid step of the refinement around the best coarse pose [rad].
 
@@ -163,7 +175,7 @@ def closest_reachable(
             for k in ks:
                 q = _pose(robot, base, d, (h, k), foot0)
                 dist = np.linalg.norm(base_p(q) - goal)
-                if dist < best[0] and static_feasible(robot, q, mu):
+                if dist < best[0] and static_feasible(robot, q, mu, margin):
                     best = (dist, q)
         return best
 
