@@ -243,9 +243,10 @@ def _run(args, parser) -> int:
     summary = sim.summarize(log, robot, goal)
     closest = None
     if args.task.startswith("unreachable") or args.task == "custom":
+        from mppi_jax.contact import SUPPORT_MARGIN
         from mppi_jax.reach import closest_reachable
 
-        closest, _ = closest_reachable(robot, controller.base, goal)
+        closest, _ = closest_reachable(robot, controller.base, goal, margin=SUPPORT_MARGIN)
         summary["closest_reachable"] = [float(v) for v in closest]
         summary["final_distance_to_closest"] = float(np.linalg.norm(log.base_pos[-1] - closest))
 

@@ -23,7 +23,20 @@ import numpy as np
 
 from mppi_jax.robot import Robot
 
-__all__ = ["ContactQuantities", "contact_quantities", "support_distance", "wrench6"]
+__all__ = [
+    "ContactQuantities",
+    "SUPPORT_MARGIN",
+    "contact_quantities",
+    "support_distance",
+    "wrench6",
+]
+
+#: Task 2's safety margin [m]: the support region is the sole shrunk by this much at the heel
+#: and at the toe, both in the reference (``reach.closest_reachable(..., margin=...)``) and in
+#: the controller's capture-point terms (``CostWeights.capture_margin``). The closest point with
+#: no margin puts the centre of mass of the free-pitch leg exactly over the toe, a pose no
+#: controller can hold robustly.
+SUPPORT_MARGIN = 0.02
 
 #: Normal forces below this [N] count as no contact; the ZMP is then evaluated with this
 #: value in the denominator, which places it far outside the sole instead of at NaN/inf.

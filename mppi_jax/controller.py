@@ -54,6 +54,7 @@ __all__ = [
     "Controller",
     "make_controller",
     "planar_base",
+    "default_sigma",
 ]
 
 
@@ -315,8 +316,10 @@ def make_controller(robot: Robot, config: ControllerConfig | None = None) -> Con
     a_hi = jnp.asarray(q_hi[act], robot.dtype)
 
     def stops_at(q):
-        """(nv,) mask of the actuated joints resting on a stop at ``q``, and (nu,) their side
-        (+1 lower stop, -1 upper stop, 0 none)."""
+        """Joints on a stop at ``q``: the (nv,) mask, and the (nu,) side of each.
+
+        The side is +1 on the lower stop, -1 on the upper stop, 0 off the stops.
+        """
         qa = q[act]
         lo_on, hi_on = qa <= a_lo + STOP_BAND, qa >= a_hi - STOP_BAND
         on = lo_on | hi_on
@@ -412,10 +415,36 @@ def make_controller(robot: Robot, config: ControllerConfig | None = None) -> Con
     )
 
 
+#: Default noise std, as a fraction of each torque limit.
+SIGMA = 0.05
+#: On a free-pitch base, the default for the joint that carries the base (the hip): its torque
+#: swings the light torso (hinged at its centre of mass) directly, and at 0.05 (4 N m) its
+#: noise changes the torso's pitch rate by about 1 rad/s within the 25 ms horizon, which then
+#: ranks the samples instead of what the knee and ankle do for the base and its balance.
+SIGMA_FREE_BASE_JOINT = 0.015
+
+
+def default_sigma(robot: Robot) -> np.ndarray:
+    """The default ``sigma`` ``(nu,)``.
+
+    :data:`SIGMA`, and :data:`SIGMA_FREE_BASE_JOINT` for the actuated joints attached to the
+    base body when the base pitch is free.
+    """
+    sigma = np.full(robot.nu, SIGMA)
+    base = planar_base(robot)
+    if base.pitch >= 0:
+        m = robot.mj_model
+        base_body = int(m.jnt_bodyid[m.dof_jntid[base.pitch]])
+        for i, dof in enumerate(robot.actuated_dofs):
+            if int(m.body_parentid[m.jnt_bodyid[m.dof_jntid[dof]]]) == base_body:
+                sigma[i] = SIGMA_FREE_BASE_JOINT
+    return sigma
+
+
 def make_params(
     robot: Robot,
     goal,
-    sigma=0.05,
+    sigma=None,
     temperature=0.5,
     kp=(30.0, 30.0, 15.0),
     kd=(1.0, 1.0, 0.5),
@@ -426,7 +455,8 @@ def make_params(
     Args:
       robot: the robot.
       goal: base goal world ``(x, z)`` [m].
-      sigma: noise std as a fraction of each torque limit, scalar or ``(nu,)``, > 0.
+      sigma: noise std as a fraction of each torque limit, scalar or ``(nu,)``, > 0;
+        default :func:`default_sigma`.
       temperature: MPPI lambda, > 0.
       kp: Eq 4 proportional gains, scalar or ``(nu,)``, >= 0 [N m/rad].
       kd: Eq 4 damping gains, scalar or ``(nu,)``, >= 0 [N m s/rad].
@@ -442,6 +472,8 @@ def make_params(
             f"goal={goal!r} must be a finite base position (x, z) in metres, shape (2,); "
             f"got shape {goal_a.shape}."
         )
+    if sigma is None:
+        sigma = default_sigma(robot)
     vals = {}
     for name, v, low, strict in (
         ("sigma", sigma, 0.0, True),

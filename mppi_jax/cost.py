@@ -15,6 +15,8 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
+from mppi_jax.contact import SUPPORT_MARGIN
+
 __all__ = [
     "CostWeights",
     "ZMP_PENALTIES",
@@ -69,7 +71,8 @@ class CostWeights(NamedTuple):
       fz_min: normal force the foot must keep [N].
       mu: friction coefficient the foot may use (below the plant's, for margin).
       zmp_margin: distance the ZMP keeps from the sole's edges [m].
-      capture_margin: distance the capture point keeps from the sole's edges [m].
+      capture_margin: distance the capture point keeps from the sole's edges [m] (Task 2's
+        :data:`mppi_jax.contact.SUPPORT_MARGIN`, which its reference uses too).
       limit_margin: distance the joints keep from their limits [rad].
       approach_gain: gain of the goal-seeking base velocity ``-k (p - goal)`` [1/s].
       max_speed: cap of the norm of the goal-seeking base velocity [m/s].
@@ -96,7 +99,7 @@ class CostWeights(NamedTuple):
     fz_min: jax.Array = 15.0
     mu: jax.Array = 0.6
     zmp_margin: jax.Array = 0.01
-    capture_margin: jax.Array = 0.02
+    capture_margin: jax.Array = SUPPORT_MARGIN
     limit_margin: jax.Array = 0.05
     approach_gain: jax.Array = 4.0
     max_speed: jax.Array = 0.15
@@ -174,7 +177,7 @@ def capture_point(com: jax.Array, com_vel: jax.Array, ground_z, gravity=9.81) ->
 
 
 def capture_velocity_bounds(com, x_lo, x_hi, ground_z, gravity=9.81):
-    """Bounds ``(lo, hi)`` on the horizontal velocity that keep the capture point in ``[x_lo, x_hi]``.
+    """Bounds ``(lo, hi)`` on the horizontal velocity that keep the capture point inside.
 
     ``com_x + v / omega`` inside ``[x_lo, x_hi]`` (world x) for ``v`` in
     ``[omega (x_lo - com_x), omega (x_hi - com_x)]``: a goal-seeking velocity clipped to these

@@ -1,17 +1,24 @@
-"""The seed's Task 1 in closed loop against MuJoCo's C plant, on both models.
+"""The seed's Task 1 and Task 2 in closed loop against MuJoCo's C plant.
 
-Task 1 (reachable goal, 3 cm forward and 3 cm down from the stance, inside the leg's reach):
-the base error falls below 5 mm within 3 s of simulated time and stays there; at every tick
-the foot's normal force is positive, the ZMP (the plant's measured centre of pressure) is
-inside the sole, and the foot slips less than 1 mm in total. Seed parameters N=100, T=5,
-sigma=0.05, dt=0.005 on both models.
+Task 1 (reachable goal, 3 cm forward and 3 cm down from the stance, inside the leg's reach),
+on both models: the base error falls below 5 mm within 3 s of simulated time and stays there;
+at every tick the foot's normal force is positive, the ZMP (the plant's measured centre of
+pressure) is inside the sole, and the foot slips less than 1 mm in total. Seed parameters
+N=100, T=5, dt=0.005 on both models; sigma=0.05 of each torque limit, except the free-pitch
+leg's hip at 0.015 (controller.default_sigma).
 
-Task 2 (unreachable goal above the fully stretched leg) on the rail leg: contact kept at
-every tick as above, nothing NaN, and the base settles (over the last second) within 1 cm of
-the closest point the leg can hold, found independently by mppi_jax.reach (a search over
-statically balanced poses with the foot planted, from MuJoCo C quantities only; see
-tests/test_reach.py). The other Task 2 cases (goal far ahead; the free-pitch leg) do not pass
-yet: see the README.
+Task 2 (unreachable goal above the fully stretched leg, (stance x, 0.85)), on both models:
+contact kept at every tick as above (fz > 0, slip < 1 mm, plant ZMP inside the sole), nothing
+NaN, the robot does not fall, and the base settles (every tick of the last second) within
+1 cm of the closest point the leg can hold. That point is found independently of the
+controller by mppi_jax.reach.closest_reachable: a search over statically balanced poses with
+the foot planted, from MuJoCo C quantities only (tests/test_reach.py), with the support
+region shrunk by contact.SUPPORT_MARGIN (2 cm; the same margin the controller's capture-point
+terms keep). Above the leg the margin does not move the point, (0, 0.7465): the knee on its
+stop, the CoM 5 cm inside the heel.
+
+Not tested because they do not pass (see the README): the goal far ahead ((stance x + 0.6,
+0.6)) on the rail leg within a few seconds, and on the free-pitch leg at all.
 """
 
 import numpy as np
@@ -19,6 +26,7 @@ import pytest
 from conftest import MODELS
 
 from mppi_jax import cli, sim
+from mppi_jax.contact import SUPPORT_MARGIN
 from mppi_jax.reach import closest_reachable
 
 
@@ -52,15 +60,26 @@ def test_fixed_seed_is_repeatable(reach):
     np.testing.assert_array_equal(again.tau, log.tau[:n])
 
 
-def test_task2_goal_above_rail_leg(robots):
-    robot, controller = cli.build_controller("planar_leg", 100, 5)
-    goal = cli.task_goal("unreachable-up", sim.base_xz(controller.base, robot.q0))
-    closest, _ = closest_reachable(robot, controller.base, goal)
-    log = sim.run_mujoco(controller, controller.make_params(goal=goal), duration=4.0)
+def _check_task2(name, task, duration):
+    robot, controller = cli.build_controller(name, 100, 5)
+    goal = cli.task_goal(task, sim.base_xz(controller.base, robot.q0))
+    closest, _ = closest_reachable(robot, controller.base, goal, margin=SUPPORT_MARGIN)
+    log = sim.run_mujoco(controller, controller.make_params(goal=goal), duration=duration)
     s = sim.summarize(log, robot, goal)
     assert not s["any_nan"] and s["all_ok"]
     assert np.all(log.normal_force > 0) and np.all(log.n_contacts > 0)
     assert s["total_slip"] < 1e-3 and s["zmp_inside"], s
+    assert np.all(log.q[:, controller.base.z] > robot.q0[controller.base.z] - 0.05)  # no fall
     last_second = log.t >= log.t[-1] - 1.0
     dist = np.linalg.norm(log.base_pos[last_second] - closest, axis=1)
     assert np.all(dist < 1e-2), dist.max()
+
+
+def test_task2_goal_above_rail_leg():
+    _check_task2("planar_leg", "unreachable-up", 4.0)
+
+
+def test_task2_goal_above_free_leg():
+    """The free-pitch leg rises onto its knee stop with the torso upright and balances there
+    (an inverted pendulum on the ankle); before the balance-aware cost terms it fell back."""
+    _check_task2("planar_leg_free", "unreachable-up", 4.0)
