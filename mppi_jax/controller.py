@@ -22,7 +22,12 @@ Choices the poster leaves open, and why (see README):
   - ``q_des`` is the model's predicted state one control step ahead.
   - Joints resting on a stop are held still in the rollouts (``joint_stops``): the rigid
     model has no joint limits, and at the edge of the workspace (an unreachable goal) the
-    knee sits on its stop.
+    knee sits on its stop. Their torque must press into the stop (``stop_press``): the plant's
+    stop is one-sided.
+  - On a free-pitch base, balance terms: the capture point kept inside the sole shrunk by
+    ``contact.SUPPORT_MARGIN``, the goal-seeking velocity bounded so as not to carry it out,
+    the CoM acceleration asked to follow that velocity, a pitch-seeking rate for the torso;
+    and a smaller default noise on the hip (``default_sigma``).
 """
 
 from __future__ import annotations
