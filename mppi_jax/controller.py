@@ -22,7 +22,12 @@ Choices the poster leaves open, and why (see README):
   - ``q_des`` is the model's predicted state one control step ahead.
   - Joints resting on a stop are held still in the rollouts (``joint_stops``): the rigid
     model has no joint limits, and at the edge of the workspace (an unreachable goal) the
-    knee sits on its stop.
+    knee sits on its stop. Their torque must press into the stop (``stop_press``): the plant's
+    stop is one-sided.
+  - On a free-pitch base, balance terms: the capture point kept inside the sole shrunk by
+    ``contact.SUPPORT_MARGIN``, the goal-seeking velocity bounded so as not to carry it out,
+    the CoM acceleration asked to follow that velocity, a pitch-seeking rate for the torso;
+    and a smaller default noise on the hip (``default_sigma``).
 """
 
 from __future__ import annotations
@@ -55,6 +60,7 @@ __all__ = [
     "Controller",
     "make_controller",
     "planar_base",
+    "default_sigma",
 ]
 
 
@@ -300,16 +306,35 @@ def make_controller(robot: Robot, config: ControllerConfig | None = None) -> Con
     # The capture-point criterion holds when the ground is the only support; a rail that holds
     # the base pitch also carries moments, so there the ZMP is not tied to the CoM motion.
     use_capture = base.pitch >= 0
+    total_mass = float(np.sum(m.body_mass))
     T = config.horizon
 
     def stage_cost(params, x, out, frames, k):
         w = params.weights
         p, v, pitch, pitch_rate = _base_coords(base, x.q, x.qd)
         cq = contact_quantities(robot, out.wrench, frames)
+        if use_capture:
+            # Keep the goal-seeking velocity from carrying the capture point past the sole
+            # shrunk by the capture margin (world x; the planar foot's x axis is +-world x).
+            p0, R0 = frames[0]
+            heel, toe = robot.sole
+            ends = p0[0] + R0[0, 0] * jnp.stack([heel + w.capture_margin, toe - w.capture_margin])
+            v_lo, v_hi = C.capture_velocity_bounds(out.com, jnp.min(ends), jnp.max(ends), p0[2])
+            v_star = C.goal_velocity(p, params.goal, w.approach_gain, w.max_speed, v_lo, v_hi)
+            a_com = (R0 @ cq.force)[0] / total_mass
+            accel = w.accel * C.accel_error(
+                a_com, out.com_vel[0], v_star[0], w.accel_gain, w.accel_deadband
+            )
+        else:
+            v_lo, v_hi = -jnp.inf, jnp.inf
+            accel = 0.0
         track = (
-            w.goal * C.goal_error(p, params.goal)
-            + w.velocity * C.velocity_error(p, v, params.goal, w.approach_gain, w.max_speed)
-            + w.pitch * (jnp.square(pitch) + 0.01 * jnp.square(pitch_rate))
+            w.goal * C.goal_error(p, params.goal, w.goal_delta)
+            + w.velocity
+            * C.velocity_error(p, v, params.goal, w.approach_gain, w.max_speed, v_lo, v_hi)
+            + accel
+            + w.pitch * jnp.square(pitch)
+            + w.pitch_rate * jnp.square(pitch_rate + w.pitch_gain * pitch)
         )
         track = track * jnp.where(k == T - 1, w.terminal, 1.0)
         if use_capture:
@@ -333,13 +358,18 @@ def make_controller(robot: Robot, config: ControllerConfig | None = None) -> Con
     a_hi = jnp.asarray(q_hi[act], robot.dtype)
 
     def stops_at(q):
-        """(nv,) mask of the actuated joints resting on a stop at ``q``."""
+        """Joints on a stop at ``q``: the (nv,) mask, and the (nu,) side of each.
+
+        The side is +1 on the lower stop, -1 on the upper stop, 0 off the stops.
+        """
         qa = q[act]
-        on = (qa <= a_lo + STOP_BAND) | (qa >= a_hi - STOP_BAND)
-        return jnp.zeros(robot.nv, q.dtype).at[act].set(on.astype(q.dtype))
+        lo_on, hi_on = qa <= a_lo + STOP_BAND, qa >= a_hi - STOP_BAND
+        on = lo_on | hi_on
+        side = lo_on.astype(q.dtype) - hi_on.astype(q.dtype)
+        return jnp.zeros(robot.nv, q.dtype).at[act].set(on.astype(q.dtype)), side
 
     def rollout(ctx, u):
-        params, x0, tau_ff, frames, on_stop = ctx
+        params, x0, tau_ff, frames, on_stop, side = ctx
         lo = jnp.asarray(robot.tau_limits[:, 0], u.dtype)
         hi = jnp.asarray(robot.tau_limits[:, 1], u.dtype)
 
@@ -350,6 +380,9 @@ def make_controller(robot: Robot, config: ControllerConfig | None = None) -> Con
                 x1, out = step(robot, x, tau, dt, held=on_stop if with_stops else None)
                 c, bad = stage_cost(params, x1, out, frames, k)
                 c = c + params.weights.effort * C.effort(u_k)
+                if with_stops:
+                    w = params.weights
+                    c = c + w.stop_press * C.stop_press(u_k, side, w.stop_margin)
                 return x1, (c, bad)
 
             def run(u):
@@ -382,8 +415,8 @@ def make_controller(robot: Robot, config: ControllerConfig | None = None) -> Con
             u_min=lim[:, 0] - tau_ff,
             u_max=lim[:, 1] - tau_ff,
         )
-        on_stop = stops_at(q) if config.joint_stops else None
-        ctx = (params, x0, tau_ff, frames, on_stop)
+        on_stop, side = stops_at(q) if config.joint_stops else (None, None)
+        ctx = (params, x0, tau_ff, frames, on_stop, side)
         # Re-express the warm-started corrections within the current limits.
         ms = state.mppi._replace(mean=jnp.clip(state.mppi.mean, mp.u_min, mp.u_max))
         u0, ms, info = mppi.step(mcfg, mp, ms, rollout, ctx)
@@ -432,10 +465,36 @@ def make_controller(robot: Robot, config: ControllerConfig | None = None) -> Con
     )
 
 
+#: Default noise std, as a fraction of each torque limit.
+SIGMA = 0.05
+#: On a free-pitch base, the default for the joint that carries the base (the hip): its torque
+#: swings the light torso (hinged at its centre of mass) directly, and at 0.05 (4 N m) its
+#: noise changes the torso's pitch rate by about 1 rad/s within the 25 ms horizon, which then
+#: ranks the samples instead of what the knee and ankle do for the base and its balance.
+SIGMA_FREE_BASE_JOINT = 0.015
+
+
+def default_sigma(robot: Robot) -> np.ndarray:
+    """The default ``sigma`` ``(nu,)``.
+
+    :data:`SIGMA`, and :data:`SIGMA_FREE_BASE_JOINT` for the actuated joints attached to the
+    base body when the base pitch is free.
+    """
+    sigma = np.full(robot.nu, SIGMA)
+    base = planar_base(robot)
+    if base.pitch >= 0:
+        m = robot.mj_model
+        base_body = int(m.jnt_bodyid[m.dof_jntid[base.pitch]])
+        for i, dof in enumerate(robot.actuated_dofs):
+            if int(m.body_parentid[m.jnt_bodyid[m.dof_jntid[dof]]]) == base_body:
+                sigma[i] = SIGMA_FREE_BASE_JOINT
+    return sigma
+
+
 def make_params(
     robot: Robot,
     goal,
-    sigma=0.05,
+    sigma=None,
     temperature=0.5,
     kp=(30.0, 30.0, 15.0),
     kd=(1.0, 1.0, 0.5),
@@ -446,7 +505,8 @@ def make_params(
     Args:
       robot: the robot.
       goal: base goal world ``(x, z)`` [m].
-      sigma: noise std as a fraction of each torque limit, scalar or ``(nu,)``, > 0.
+      sigma: noise std as a fraction of each torque limit, scalar or ``(nu,)``, > 0;
+        default :func:`default_sigma`.
       temperature: MPPI lambda, > 0.
       kp: Eq 4 proportional gains, scalar or ``(nu,)``, >= 0 [N m/rad].
       kd: Eq 4 damping gains, scalar or ``(nu,)``, >= 0 [N m s/rad].
@@ -462,6 +522,8 @@ def make_params(
             f"goal={goal!r} must be a finite base position (x, z) in metres, shape (2,); "
             f"got shape {goal_a.shape}."
         )
+    if sigma is None:
+        sigma = default_sigma(robot)
     vals = {}
     for name, v, low, strict in (
         ("sigma", sigma, 0.0, True),
