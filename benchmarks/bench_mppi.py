@@ -89,6 +89,11 @@ def _args(argv=None):
         default=None,
         help="expose this many CPU host devices (sets XLA_FLAGS before JAX starts)",
     )
+    p.add_argument(
+        "--no-cpu-tuning",
+        action="store_true",
+        help="keep XLA's default CPU threading (mppi_jax.runtime.tune_cpu is applied otherwise)",
+    )
     p.add_argument("--threads", type=int, default=os.cpu_count(), help="mujoco.rollout threads")
     p.add_argument("--out", default="out/bench_mppi.json")
     p.add_argument("--plot", default="out/bench_mppi.png")
@@ -277,6 +282,7 @@ def _machine():
         "device_count": jax.device_count(),
         "dtype": "float32",
         "sample_devices": None,
+        "xla_flags": os.environ.get("XLA_FLAGS", ""),
         "command": " ".join(["python benchmarks/bench_mppi.py"] + sys.argv[1:]),
     }
     return info
@@ -405,6 +411,10 @@ def _plot(rows, path, machine):
 
 def main(argv=None):
     args = _args(argv)
+    if not args.no_cpu_tuning:
+        from mppi_jax import runtime
+
+        runtime.tune_cpu()  # as the CLI does; before JAX starts its backend
     if args.cpu_devices:
         flag = f"--xla_force_host_platform_device_count={args.cpu_devices}"
         os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " " + flag).strip()

@@ -27,6 +27,8 @@ from pathlib import Path
 import jax
 import numpy as np
 
+from mppi_jax import runtime
+
 __all__ = ["main", "build_parser", "build_controller", "task_goal", "TASKS"]
 
 #: Task names; their goals are relative to the base's stance position (see task_goal).
@@ -120,6 +122,11 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--out", type=Path, default=Path("out"), help="output folder [out/]")
     r.add_argument("--video", action="store_true", help="also render an mp4 (needs OpenGL)")
     r.add_argument("--seed", type=int, default=0, help="PRNG seed of the controller [0]")
+    r.add_argument(
+        "--no-cpu-tuning",
+        action="store_true",
+        help="keep XLA's default CPU threading (see mppi_jax.runtime; default: tuned)",
+    )
     r.add_argument("--progress", action="store_true", help="print progress (mujoco plant)")
     _add_sweep_parser(sub, MODELS)
     return p
@@ -206,6 +213,11 @@ def _add_sweep_parser(sub, models) -> None:
         help="stop after this many new episodes (the rest on a rerun)",
     )
     s.add_argument("--out", type=Path, default=Path("out/sweep"), help="folder [out/sweep]")
+    s.add_argument(
+        "--no-cpu-tuning",
+        action="store_true",
+        help="keep XLA's default CPU threading (see mppi_jax.runtime; default: tuned)",
+    )
     s.add_argument("--no-plots", action="store_true", help="skip the PNGs and summary")
     s.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
     s.add_argument(
@@ -507,6 +519,8 @@ def main(argv=None) -> int:
     if not argv or argv[0].startswith("-") and argv[0] not in ("-h", "--help"):
         argv = ["run", *argv]  # `run` is the default command
     args = parser.parse_args(argv)
+    if not args.no_cpu_tuning:
+        runtime.tune_cpu()  # before JAX starts its backend: XLA reads its flags once
     if args.command == "run":
         return _run(args, parser)
     if args.command == "sweep":

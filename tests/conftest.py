@@ -5,6 +5,10 @@ import numpy as np
 import pytest
 
 import mppi_jax as mj
+from mppi_jax import runtime
+
+# The XLA CPU flags the entry points use (mppi_jax.runtime), before JAX starts its backend.
+runtime.tune_cpu()
 
 MODELS = ("planar_leg", "planar_leg_free")
 DTYPES = ("float32", "float64")
