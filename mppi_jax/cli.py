@@ -261,7 +261,12 @@ def _weight_values(s: str):
 
 @functools.lru_cache(maxsize=8)
 def build_controller(
-    model: str, samples: int, horizon: int, weighting: str = "trajectory", zmp: str = "smooth"
+    model: str,
+    samples: int,
+    horizon: int,
+    weighting: str = "trajectory",
+    zmp: str = "smooth",
+    stop_path: str = "branch",
 ):
     """Loads the robot and builds its controller (cached: repeated runs compile once).
 
@@ -271,6 +276,8 @@ def build_controller(
       horizon: MPPI horizon ``T``.
       weighting: MPPI weighting (see :class:`mppi_jax.controller.ControllerConfig`).
       zmp: ZMP penalty variant.
+      stop_path: ``ControllerConfig.stop_path`` (``"always"`` for controllers vmapped over
+        episodes).
 
     Returns:
       ``(robot, controller)``.
@@ -280,7 +287,11 @@ def build_controller(
 
     robot = load_robot(model)
     cfg = ControllerConfig(
-        num_samples=samples, horizon=horizon, weighting=weighting, zmp_penalty=zmp
+        num_samples=samples,
+        horizon=horizon,
+        weighting=weighting,
+        zmp_penalty=zmp,
+        stop_path=stop_path,
     )
     controller = make_controller(robot, cfg)
     return robot, controller

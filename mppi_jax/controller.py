@@ -134,6 +134,12 @@ class ControllerConfig:
         (1: a loop of ``T`` iterations; ``T``: no loop). On a GPU each loop iteration costs
         launches and a synchronisation, so unrolling cuts latency at the price of compile
         time; on a CPU it matters little (see ``benchmarks/RESULTS.md``).
+      stop_path: how the rollouts choose between the plain Eq 3 and the held-joint model:
+        ``"branch"`` (default) takes the held-joint path through a ``lax.cond`` only while a
+        joint rests on a stop; ``"always"`` takes it every tick (with no joint on a stop the
+        mask is all zeros and the result is the same). Use ``"always"`` when the controller
+        is vmapped over episodes (the sweeps): there a ``cond`` on a batched state becomes a
+        ``select`` that runs both paths, and compiles both.
       sample_devices: split the ``N`` rollouts over the first ``k`` of ``jax.devices()``
         (``None``: all of them; 1: no split). ``N`` must be a multiple of ``k``. The
         result is the same to rounding; see :attr:`mppi_jax.mppi.MPPIConfig.sample_mesh`.
@@ -147,8 +153,11 @@ class ControllerConfig:
     joint_stops: bool = True
     scan_unroll: int = 1
     sample_devices: int | None = 1
+    stop_path: str = "branch"
 
     def __post_init__(self):
+        if self.stop_path not in ("branch", "always"):
+            raise ValueError(f"stop_path={self.stop_path!r}: choose 'branch' or 'always'.")
         k = self.sample_devices
         if k is not None and (isinstance(k, bool) or not isinstance(k, (int, np.integer)) or k < 1):
             raise ValueError(f"sample_devices={k!r} must be an int >= 1, or None for all devices.")
@@ -398,6 +407,8 @@ def make_controller(robot: Robot, config: ControllerConfig | None = None) -> Con
         # on_stop depends on the tick's start state only (not on the sample), so under the
         # vmap over samples this stays a real branch: the Cholesky path unless a joint is on
         # its stop.
+        if config.stop_path == "always":
+            return scan(True)(u)
         return jax.lax.cond(jnp.any(on_stop > 0), scan(True), scan(False), u)
 
     def _step(params: ControllerParams, state: ControllerState, q, qd):

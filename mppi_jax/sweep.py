@@ -508,7 +508,11 @@ def compile_count() -> int:
 def _controller(cfg: EpisodeConfig):
     from mppi_jax.cli import build_controller
 
-    return build_controller(cfg.model, cfg.samples, cfg.horizon, cfg.weighting, cfg.zmp)[1]
+    # Vmapped over episodes, a cond on the joint-stop state would run (and compile) both
+    # rollout paths; "always" takes the held-joint one, which gives the same result.
+    return build_controller(
+        cfg.model, cfg.samples, cfg.horizon, cfg.weighting, cfg.zmp, stop_path="always"
+    )[1]
 
 
 def _batched_episode(controller, n_ticks: int, substeps: int, q0: np.ndarray):

@@ -87,6 +87,8 @@ def test_poster_variant_runs(robots):
         (dict(dt=float("nan")), "dt=nan"),
         (dict(zmp_penalty="box"), "zmp_penalty='box'"),
         (dict(weighting="x"), "weighting='x'"),
+        (dict(stop_path="sometimes"), "stop_path='sometimes'"),
+        (dict(scan_unroll=0), "scan_unroll=0"),
     ],
 )
 def test_bad_config(kwargs, match):
@@ -115,3 +117,22 @@ def test_init_rejects_bad_state(rail):
     robot, ctrl, params = rail
     with pytest.raises(ValueError, match="initial q"):
         ctrl.init(params, np.full(robot.nq, np.nan), jax.random.key(0))
+
+
+def test_stop_paths_agree(robots):
+    """stop_path="always" (the held-joint model every tick, no lax.cond: what the sweeps use)
+    gives the default "branch" path's command, at the stance and with the knee on its stop."""
+    robot = robots["planar_leg", "float32"]
+    q_stop = np.asarray(robot.q0, np.float32).copy()
+    q_stop[3] = robot.mj_model.jnt_range[3, 0]  # the knee on its stop
+    out = {}
+    for path in ("branch", "always"):
+        ctrl = make_controller(robot, ControllerConfig(num_samples=16, stop_path=path))
+        params = ctrl.make_params(goal=(0.0, 0.85))
+        for name, q in (("stance", robot.q0), ("stop", q_stop)):
+            state = ctrl.init(params, q, jax.random.PRNGKey(0))
+            o, _ = ctrl.step(params, state, q, np.zeros(robot.nv))
+            out[path, name] = np.asarray(o.tau_star), np.asarray(o.q_des)
+    for name in ("stance", "stop"):
+        for a, b in zip(out["branch", name], out["always", name]):
+            np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-5)
