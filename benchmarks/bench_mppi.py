@@ -106,7 +106,6 @@ def _args(argv=None):
 def _jax_impl(model: str, N: int, T: int, straightforward: bool, unroll: int = 1, devices=1):
     """A tick function of our controller; the straightforward path is traced under its flags."""
     import jax
-    import jax.numpy as jnp
 
     import mppi_jax as mj
     from mppi_jax import dynamics
@@ -135,7 +134,6 @@ def _jax_impl(model: str, N: int, T: int, straightforward: bool, unroll: int = 1
         finally:
             dynamics.LINALG, dynamics.JCDOT_METHOD = saved
 
-    del jnp
     return robot, first, tick
 
 
@@ -262,8 +260,6 @@ def _machine():
     try:
         from importlib.metadata import version
 
-        import mujoco.mjx as mjx_mod  # noqa: F401
-
         mjx_v = version("mujoco-mjx")
     except Exception:  # pragma: no cover
         mjx_v = "?"
@@ -327,16 +323,15 @@ def run_config(args, N: int, T: int, impls) -> list[dict]:
         built[name] = dict(tick=tick, compile_s=compile_s, one=one, ts=[])
     if not built:
         return rows
-    qd0 = np.zeros_like(q0[: len(q0)])
     for _ in range(args.warmup):
         for b in built.values():
-            b["tick"](q0, np.zeros(len(qd0)))
+            b["tick"](q0, qd0)
     per_round = sum(b["one"] for b in built.values())
     n = int(min(args.steps, max(args.min_steps, args.budget / max(per_round, 1e-9))))
     for _ in range(n):
         for b in built.values():
             t = time.perf_counter()
-            b["tick"](q0, np.zeros(len(qd0)))
+            b["tick"](q0, qd0)
             b["ts"].append(time.perf_counter() - t)
     for name, b in built.items():
         s = _stats(b["ts"])

@@ -404,11 +404,11 @@ def make_controller(robot: Robot, config: ControllerConfig | None = None) -> Con
 
         if not config.joint_stops:
             return scan(False)(u)
-        # on_stop depends on the tick's start state only (not on the sample), so under the
-        # vmap over samples this stays a real branch: the Cholesky path unless a joint is on
-        # its stop.
         if config.stop_path == "always":
             return scan(True)(u)
+        # on_stop depends on the tick's start state only (not on the sample), so under the
+        # vmap over samples this stays a real branch: the plain path unless a joint is on
+        # its stop.
         return jax.lax.cond(jnp.any(on_stop > 0), scan(True), scan(False), u)
 
     def _step(params: ControllerParams, state: ControllerState, q, qd):
