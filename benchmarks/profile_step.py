@@ -1,0 +1,158 @@
+"""Where one MPPI control step spends its time (a profiling aid, not part of the test suite).
+
+For each variant (``--variants``: ``stop_path:scan_unroll``, e.g. ``branch:1 always:1
+always:5``) it builds the controller, compiles it, and reports
+
+- the tick as the benchmark times it (state in from host NumPy, torque out to host NumPy),
+- the tick with the state already on the device and only a ``block_until_ready`` at the end
+  (what is left without the host transfers),
+- from a ``jax.profiler`` trace of ``--trace-ticks`` ticks: device kernels per tick, device
+  busy time per tick, memory copies per tick, and the kernels that take the most time.
+
+Usage::
+
+    python benchmarks/profile_step.py --samples 100 --horizon 5 --variants branch:1 always:1
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import glob
+import json
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+
+def _median_ms(fn, n):
+    ts = []
+    for _ in range(n):
+        t0 = time.perf_counter()
+        fn()
+        ts.append(time.perf_counter() - t0)
+    return 1e3 * statistics.median(ts)
+
+
+def _trace(fn, ticks):
+    import jax
+
+    d = tempfile.mkdtemp()
+    with jax.profiler.trace(d):
+        for _ in range(ticks):
+            fn()
+    path = glob.glob(f"{d}/**/*.xplane.pb", recursive=True)[0]
+    data = jax.profiler.ProfileData.from_file(path)
+    per_name = collections.Counter()
+    count = collections.Counter()
+    kernels = busy = copies = 0
+    lines = collections.Counter()
+    for plane in data.planes:
+        if not plane.name.startswith("/device:"):
+            continue
+        for line in plane.lines:
+            lines[f"{plane.name} | {line.name}"] += sum(1 for _ in line.events)
+            if "stream" not in line.name.lower():
+                continue
+            for ev in line.events:
+                name = ev.name
+                if "memcpy" in name.lower() or "memset" in name.lower():
+                    copies += 1
+                    continue
+                kernels += 1
+                busy += ev.duration_ns
+                per_name[name] += ev.duration_ns
+                count[name] += 1
+    top = [
+        {"name": n[:90], "total_us_per_tick": t / 1e3 / ticks, "calls_per_tick": count[n] / ticks}
+        for n, t in per_name.most_common(12)
+    ]
+    return {
+        "kernels_per_tick": kernels / ticks,
+        "device_busy_ms_per_tick": busy / 1e6 / ticks,
+        "copies_per_tick": copies / ticks,
+        "top_kernels": top,
+        "trace_lines": {k: n / ticks for k, n in lines.items()},
+    }
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--model", default="planar_leg")
+    p.add_argument("--samples", type=int, default=100)
+    p.add_argument("--horizon", type=int, default=5)
+    p.add_argument("--variants", nargs="+", default=["branch:1", "always:1"])
+    p.add_argument("--ticks", type=int, default=300)
+    p.add_argument("--trace-ticks", type=int, default=20)
+    p.add_argument("--out", type=Path, default=None)
+    a = p.parse_args(argv)
+
+    from mppi_jax import runtime
+
+    runtime.tune_cpu()
+    import jax
+
+    import mppi_jax as mj
+
+    results = []
+    for v in a.variants:
+        stop_path, unroll = v.split(":")
+        robot = mj.load_robot(a.model)
+        ctrl = mj.make_controller(
+            robot,
+            mj.ControllerConfig(
+                num_samples=a.samples,
+                horizon=a.horizon,
+                stop_path=stop_path,
+                scan_unroll=int(unroll),
+            ),
+        )
+        base = ctrl.base
+        goal = np.array(
+            [robot.q0[base.x] + base.origin[0] + 0.03, robot.q0[base.z] + base.origin[1] - 0.03]
+        )
+        params = ctrl.make_params(goal=goal)
+        state = [ctrl.init(params, robot.q0, jax.random.PRNGKey(0))]
+        q_np = np.asarray(robot.q0, np.float32)
+        qd_np = np.zeros(robot.nv, np.float32)
+        q_dev, qd_dev = jax.device_put(q_np), jax.device_put(qd_np)
+
+        def host_tick():
+            out, state[0] = ctrl.step(params, state[0], q_np, qd_np)
+            return np.asarray(out.tau_star)
+
+        def device_tick():
+            out, state[0] = ctrl.step(params, state[0], q_dev, qd_dev)
+            out.tau_star.block_until_ready()
+
+        t0 = time.perf_counter()
+        host_tick()
+        compile_s = time.perf_counter() - t0
+        for _ in range(20):
+            host_tick()
+        row = {
+            "variant": v,
+            "model": a.model,
+            "N": a.samples,
+            "T": a.horizon,
+            "device": jax.devices()[0].device_kind,
+            "compile_s": compile_s,
+            "host_tick_ms": _median_ms(host_tick, a.ticks),
+            "device_tick_ms": _median_ms(device_tick, a.ticks),
+        }
+        row.update(_trace(device_tick, a.trace_ticks))
+        results.append(row)
+        print(json.dumps(row, indent=1), flush=True)
+    if a.out:
+        a.out.write_text(json.dumps(results, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
