@@ -7,11 +7,13 @@ torque command comes out (a host NumPy array). Implementations, on the same mode
 same work, all timed in the same process and interleaved call by call so that drift of a
 shared machine hits them alike:
 
-- ``ours``: :func:`mppi_jax.make_controller`'s jitted step (Eq 3 rollouts, fast path: MJX's
-  analytic ``Jcdot qd``, unrolled small Cholesky solves).
+- ``ours``: :func:`mppi_jax.make_controller`'s jitted step (Eq 3 rollouts, fast path: the
+  closed-form planar-tree terms of :mod:`mppi_jax.planar`, unrolled small Cholesky solves).
+- ``ours_mjx``: the same with the rigid-body terms from MJX (its analytic ``Jcdot qd``): the
+  fast path of a model that is not a planar tree.
 - ``straightforward``: the same controller through the straightforward MJX path: ``Jcdot qd``
   by a ``jax.jvp`` through MJX's kinematics and the solves by ``jax.scipy.linalg`` (LAPACK
-  calls on a CPU). Same physics to rounding (``tests/test_dynamics.py``).
+  calls on a CPU), the rigid-body terms from MJX. Same physics to rounding (``tests/test_dynamics.py``).
 - ``mujoco_rollout``: the same MPPI (same sampling about the holding torque, same tracking,
   ZMP and unilateral cost terms, same relative temperature and update) in NumPy, with the
   rollouts done by MuJoCo's native multi-threaded ``mujoco.rollout`` (all cores, persistent
@@ -44,7 +46,14 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-IMPLS = ("ours", "straightforward", "mujoco_rollout")
+IMPLS = ("ours", "ours_mjx", "straightforward", "mujoco_rollout")
+
+#: The dynamics flags each JAX implementation is traced under.
+_FLAGS = {
+    "ours": {},
+    "ours_mjx": {"TERMS_METHOD": "mjx"},
+    "straightforward": {"TERMS_METHOD": "mjx", "LINALG": "lapack", "JCDOT_METHOD": "jvp"},
+}
 
 
 def _args(argv=None):
@@ -103,8 +112,8 @@ def _args(argv=None):
 # --------------------------------------------------------------------------- implementations
 
 
-def _jax_impl(model: str, N: int, T: int, straightforward: bool, unroll: int = 1, devices=1):
-    """A tick function of our controller; the straightforward path is traced under its flags."""
+def _jax_impl(model: str, N: int, T: int, impl: str, unroll: int = 1, devices=1):
+    """A tick function of our controller, traced under the dynamics flags of ``impl``."""
     import jax
 
     import mppi_jax as mj
@@ -126,13 +135,15 @@ def _jax_impl(model: str, N: int, T: int, straightforward: bool, unroll: int = 1
         return np.asarray(out.tau_star)
 
     def first(q, qd):
-        saved = dynamics.LINALG, dynamics.JCDOT_METHOD
-        if straightforward:
-            dynamics.LINALG, dynamics.JCDOT_METHOD = "lapack", "jvp"
+        flags = _FLAGS[impl]
+        saved = {k: getattr(dynamics, k) for k in flags}
+        for k, v in flags.items():
+            setattr(dynamics, k, v)
         try:
             return tick(q, qd)
         finally:
-            dynamics.LINALG, dynamics.JCDOT_METHOD = saved
+            for k, v in saved.items():
+                setattr(dynamics, k, v)
 
     return robot, first, tick
 
@@ -306,9 +317,7 @@ def run_config(args, N: int, T: int, impls) -> list[dict]:
         else:
             unroll = 1 if name == "straightforward" else args.unroll
             devices = 1 if name == "straightforward" else args.sample_devices
-            robot, first, tick = _jax_impl(
-                args.model, N, T, name == "straightforward", unroll, devices
-            )
+            robot, first, tick = _jax_impl(args.model, N, T, name, unroll, devices)
         q0 = np.asarray(robot.q0, dtype=np.float64)
         qd0 = np.zeros(robot.nv)
         tau = first(q0, qd0)

@@ -16,9 +16,14 @@ foot), ``Jc qdd + Jcdot qd = 0``. Eliminating ``lam``::
 the two sign conventions; this form is the one that satisfies the contact condition and
 agrees with MuJoCo's constrained dynamics, see ``tests/test_dynamics.py``.)
 
-``M`` is factorised once by Cholesky and never inverted. ``Jcdot qd`` is exact: MJX's
-analytic Jacobian derivative from its velocity pass, or (fallback) the forward-mode
-derivative of ``q -> Jc(q) qd`` along ``qd``. ``Lambda_c`` is applied through a
+The rigid-body terms ``M``, ``h``, ``Jc``, ``Jcdot qd`` come from the closed forms of
+:mod:`mppi_jax.planar` when the model is a planar tree (both shipped legs; a few hundred
+scalar operations that XLA fuses over a batch), else from MJX (``TERMS_METHOD``); the two
+agree to rounding (``tests/test_planar.py``), and both are checked against MuJoCo C.
+
+``M`` is factorised once by Cholesky and never inverted. ``Jcdot qd`` is exact: in closed
+form, or on the MJX path MJX's analytic Jacobian derivative from its velocity pass, or
+(fallback) the forward-mode derivative of ``q -> Jc(q) qd`` along ``qd``. ``Lambda_c`` is applied through a
 Cholesky solve when the contact Jacobian has full row rank, and through an eigenvalue-cut
 pseudo-inverse when it does not (e.g. heel and toe points stacked on one flat foot: 4 rows
 of rank 3), which gives the minimum-norm wrench and no NaN.
@@ -39,6 +44,7 @@ import numpy as np
 from mujoco import mjx
 
 from mppi_jax import linalg as la
+from mppi_jax import planar
 from mppi_jax.robot import Robot
 
 __all__ = [
@@ -61,6 +67,12 @@ PINV_RCOND = 1e-7
 #: (``jax.scipy.linalg``: one LAPACK call per matrix on a CPU). Same algorithm, same results
 #: to rounding; the benchmarks compare the two.
 LINALG = "unrolled"
+
+#: Where ``M``, ``h``, ``Jc``, ``Jcdot qd`` and the contact frames come from: ``"planar"``
+#: (default: the closed forms of :mod:`mppi_jax.planar` for models that are planar trees,
+#: MJX for the others) or ``"mjx"`` (always MJX). Same quantities to rounding
+#: (``tests/test_planar.py``); the benchmarks compare the two.
+TERMS_METHOD = "planar"
 
 #: Relative pivot below which a held-dof row counts as dependent (see
 #: :func:`mppi_jax.linalg.solve_psd`).
@@ -196,6 +208,20 @@ def _terms_and_data(robot: Robot, q: jax.Array, qd: jax.Array, method: str | Non
     return terms, d
 
 
+def _planar_path(robot: Robot) -> bool:
+    return TERMS_METHOD == "planar" and not planar.why_not_planar(
+        robot.mj_model, robot.contact_sites
+    )
+
+
+def _terms_and_frames(robot: Robot, q: jax.Array, qd: jax.Array):
+    """The rigid-body terms and the contact frames, by the path ``TERMS_METHOD`` picks."""
+    if _planar_path(robot):
+        return planar.terms_and_frames(robot, q, qd)
+    terms, d = _terms_and_data(robot, q, qd)
+    return terms, tuple((d.site_xpos[s], d.site_xmat[s]) for s in robot.contact_sites)
+
+
 def _check(robot: Robot, q=None, qd=None, tau=None) -> None:
     """Static shape checks, and value checks when the inputs are concrete (not traced)."""
     for name, x, n in (("q", q, robot.nq), ("qd", qd, robot.nv), ("tau", tau, robot.nu)):
@@ -221,11 +247,11 @@ def validate_state(robot: Robot, q, qd) -> None:
 
 @jax.jit
 def _rigid_body_terms(robot: Robot, q, qd) -> RigidBodyTerms:
-    return _terms_and_data(robot, q, qd)[0]
+    return _terms_and_frames(robot, q, qd)[0]
 
 
 def rigid_body_terms(robot: Robot, q: jax.Array, qd: jax.Array) -> RigidBodyTerms:
-    """Computes ``M``, ``h``, ``Jc`` and ``Jcdot qd`` with MJX.
+    """Computes ``M``, ``h``, ``Jc`` and ``Jcdot qd`` (closed forms for a planar tree, else MJX).
 
     Args:
       robot: the robot.
@@ -290,8 +316,7 @@ def _solve_contact(
 
 @jax.jit
 def _contact_dynamics(robot, q, qd, tau, contact_damping, held, held_rate):
-    terms, d = _terms_and_data(robot, q, qd)
-    frames = tuple((d.site_xpos[s], d.site_xmat[s]) for s in robot.contact_sites)
+    terms, frames = _terms_and_frames(robot, q, qd)
     return _solve_contact(robot, terms, frames, qd, tau, contact_damping, held, held_rate)
 
 
@@ -398,6 +423,8 @@ def static_torques(robot: Robot, q: jax.Array) -> tuple[jax.Array, jax.Array]:
 
 @jax.jit
 def _contact_frame(robot: Robot, q):
+    if _planar_path(robot):
+        return planar.frames(robot, q)
     d = _position_data(robot, q)
     return tuple((d.site_xpos[s], d.site_xmat[s]) for s in robot.contact_sites)
 
