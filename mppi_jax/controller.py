@@ -45,6 +45,7 @@ from mppi_jax import cost as C
 from mppi_jax import mppi
 from mppi_jax.contact import contact_quantities, support_distance
 from mppi_jax.dynamics import State, _contact_frame, _static_torques, step
+from mppi_jax.governor import make_projector
 from mppi_jax.robot import Robot
 
 #: A joint within this distance of a limit at the start of a tick counts as resting on its
@@ -143,6 +144,15 @@ class ControllerConfig:
       sample_devices: split the ``N`` rollouts over the first ``k`` of ``jax.devices()``
         (``None``: all of them; 1: no split). ``N`` must be a multiple of ``k``. The
         result is the same to rounding; see :attr:`mppi_jax.mppi.MPPIConfig.sample_mesh`.
+      governor: the reference governor (default on; :mod:`mppi_jax.governor`): at every tick
+        the goal is projected onto the base positions the leg can hold still with its foot
+        where it stands (joints ``CostWeights.limit_margin`` inside their ranges; on a
+        free-pitch base the CoM ``CostWeights.governor_margin`` inside the sole), and the
+        cost tracks that point. A reachable goal is its own projection; an unreachable one
+        is no longer chased onto the edge of the workspace or of balance, which a 25 ms
+        horizon cannot see coming.
+      governor_iters: Gauss-Newton iterations of the projection per tick (warm-started from
+        the last tick's, so a few suffice; a new goal is followed within a few ticks).
     """
 
     num_samples: int = 100
@@ -154,8 +164,13 @@ class ControllerConfig:
     scan_unroll: int = 1
     sample_devices: int | None = 1
     stop_path: str = "branch"
+    governor: bool = True
+    governor_iters: int = 2
 
     def __post_init__(self):
+        gi = self.governor_iters
+        if isinstance(gi, bool) or not isinstance(gi, (int, np.integer)) or gi < 1:
+            raise ValueError(f"governor_iters={gi!r} must be an int >= 1.")
         if self.stop_path not in ("branch", "always"):
             raise ValueError(f"stop_path={self.stop_path!r}: choose 'branch' or 'always'.")
         k = self.sample_devices
@@ -231,11 +246,19 @@ class ControllerState(NamedTuple):
     Attributes:
       mppi: the MPPI state (mean torque corrections ``(T, nu)`` and key).
       last_q, last_qd: the last finite measured state (the fallback for a NaN measurement).
+      ref_angles: the reference governor's (hip, knee) solution of the last tick ``(2,)``,
+        its warm start (``None``: start from the measured pose; :meth:`Controller.init`
+        fills it in, and a state carried through ``lax.scan`` needs it set).
+      ref_point: the governor's moving reference, world ``(x, z)`` [m]: it moves towards the
+        projected goal at ``CostWeights.ref_speed`` at most (``None``: start at the measured
+        base position; set by :meth:`Controller.init`).
     """
 
     mppi: mppi.MPPIState
     last_q: jax.Array
     last_qd: jax.Array
+    ref_angles: jax.Array | None = None
+    ref_point: jax.Array | None = None
 
 
 class ControlOutput(NamedTuple):
@@ -251,6 +274,8 @@ class ControlOutput(NamedTuple):
       zmp_violation: fraction of samples whose ZMP left the support region at some step.
       pred_zmp: ZMP of the commanded step in the foot frame [m].
       pred_fz: normal force of the commanded step [N].
+      goal_ref: the goal the cost tracked this tick (the governor's projection of
+        ``params.goal``; ``params.goal`` itself without the governor), world ``(x, z)`` [m].
     """
 
     tau_star: jax.Array
@@ -264,6 +289,7 @@ class ControlOutput(NamedTuple):
     zmp_violation: jax.Array
     pred_zmp: jax.Array
     pred_fz: jax.Array
+    goal_ref: jax.Array
 
 
 class Controller(NamedTuple):
@@ -274,6 +300,8 @@ class Controller(NamedTuple):
       init: ``init(params, q, key) -> ControllerState``.
       step: jitted ``step(params, state, q, qd) -> (ControlOutput, ControllerState)``.
       make_params: builds validated :class:`ControllerParams` (see :func:`make_params`).
+      projector: the reference governor's :class:`mppi_jax.governor.Projector` (``None``
+        without the governor).
     """
 
     robot: Robot
@@ -282,6 +310,7 @@ class Controller(NamedTuple):
     init: object
     step: object
     make_params: object
+    projector: object = None
 
 
 def _base_coords(base: PlanarBase, q, qd):
@@ -317,6 +346,7 @@ def make_controller(robot: Robot, config: ControllerConfig | None = None) -> Con
     use_capture = base.pitch >= 0
     total_mass = float(np.sum(m.body_mass))
     T = config.horizon
+    proj = make_projector(robot, base) if config.governor else None
 
     def stage_cost(params, x, out, frames, k):
         w = params.weights
@@ -416,6 +446,21 @@ def make_controller(robot: Robot, config: ControllerConfig | None = None) -> Con
         q = jnp.where(ok, q, state.last_q)
         qd = jnp.where(ok, qd, state.last_qd)
         x0 = State(q, qd)
+        if proj is not None:
+            w = params.weights
+            angles = state.ref_angles if state.ref_angles is not None else proj.angles0(q)
+            goal_ref, angles = proj.project(
+                params.goal, q, angles, w.governor_margin, w.limit_margin, config.governor_iters
+            )
+            # The reference moves towards the projection at a bounded speed.
+            p_now, _, _, _ = _base_coords(base, q, qd)
+            ref = state.ref_point if state.ref_point is not None else p_now
+            delta = goal_ref.astype(q.dtype) - ref
+            n = jnp.sqrt(jnp.sum(jnp.square(delta)))
+            ref = ref + delta * jnp.minimum(1.0, w.ref_speed * dt / jnp.maximum(n, 1e-12))
+            params = params._replace(goal=ref)
+        else:
+            angles, ref = state.ref_angles, state.ref_point
         tau_ff, _ = _static_torques(robot, q)
         frames = _contact_frame(robot, q)
         lim = jnp.asarray(robot.tau_limits, q.dtype)
@@ -447,8 +492,11 @@ def make_controller(robot: Robot, config: ControllerConfig | None = None) -> Con
             zmp_violation=jnp.mean(info.aux.astype(q.dtype)),
             pred_zmp=cq.zmp_local[0],
             pred_fz=cq.normal_force,
+            goal_ref=params.goal,
         )
-        return result, ControllerState(mppi=ms, last_q=q, last_qd=qd)
+        return result, ControllerState(
+            mppi=ms, last_q=q, last_qd=qd, ref_angles=angles, ref_point=ref
+        )
 
     step_jit = jax.jit(_step)
 
@@ -458,7 +506,13 @@ def make_controller(robot: Robot, config: ControllerConfig | None = None) -> Con
         if q.shape != (robot.nq,) or not np.all(np.isfinite(np.asarray(q))):
             raise ValueError(f"initial q must be finite with shape ({robot.nq},); got {q}.")
         ms = mppi.init(mcfg, jnp.zeros((T, robot.nu), robot.dtype), key)
-        state = ControllerState(mppi=ms, last_q=q, last_qd=jnp.zeros(robot.nv, robot.dtype))
+        state = ControllerState(
+            mppi=ms,
+            last_q=q,
+            last_qd=jnp.zeros(robot.nv, robot.dtype),
+            ref_angles=proj.angles0(q) if proj is not None else jnp.zeros(2, robot.dtype),
+            ref_point=_base_coords(base, q, q[: robot.nv] * 0)[0],
+        )
         if mcfg.sample_mesh is not None:
             # Placed as the step returns it (replicated over the mesh), so that the second
             # call finds the program the first one compiled.
@@ -473,6 +527,7 @@ def make_controller(robot: Robot, config: ControllerConfig | None = None) -> Con
         init=init,
         step=step_jit,
         make_params=lambda **kw: make_params(robot, **kw),
+        projector=proj,
     )
 
 

@@ -73,7 +73,14 @@ class CostWeights(NamedTuple):
       zmp_margin: distance the ZMP keeps from the sole's edges [m].
       capture_margin: distance the capture point keeps from the sole's edges [m] (Task 2's
         :data:`mppi_jax.contact.SUPPORT_MARGIN`, which its reference uses too).
-      limit_margin: distance the joints keep from their limits [rad].
+      governor_margin: distance from the sole's edges inside which the reference governor
+        keeps the static CoM of the goal it projects (free-pitch base) [m]
+        (:mod:`mppi_jax.governor`).
+      ref_speed: the speed at which the governor's reference moves towards the projected
+        goal [m/s] (``inf``: it jumps there; see :func:`mppi_jax.controller.make_params` for
+        the per-model default).
+      limit_margin: distance the joints keep from their limits [rad] (also the reference
+        governor's joint margin).
       approach_gain: gain of the goal-seeking base velocity ``-k (p - goal)`` [1/s].
       max_speed: cap of the norm of the goal-seeking base velocity [m/s].
     """
@@ -100,6 +107,8 @@ class CostWeights(NamedTuple):
     mu: jax.Array = 0.6
     zmp_margin: jax.Array = 0.01
     capture_margin: jax.Array = SUPPORT_MARGIN
+    governor_margin: jax.Array = SUPPORT_MARGIN
+    ref_speed: jax.Array = jnp.inf
     limit_margin: jax.Array = 0.05
     approach_gain: jax.Array = 4.0
     max_speed: jax.Array = 0.15

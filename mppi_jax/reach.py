@@ -138,6 +138,8 @@ def closest_reachable(
     margin: float = 0.0,
     coarse: float = 0.02,
     fine: float = 0.002,
+    tol: float = 0.01,
+    max_refine: int = 12,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Closest feasible base position (world ``(x, z)``) to ``goal``, and its pose.
 
@@ -149,7 +151,13 @@ def closest_reachable(
       margin: safety margin of the support region (see :func:`static_feasible`) [m]; Task 2
         uses :data:`mppi_jax.contact.SUPPORT_MARGIN`, the one the controller keeps.
       coarse: grid step of the first search over hip and knee angles [rad].
-      fine: grid step of the refinement around the best coarse pose [rad].
+      fine: grid step of the refinement around each coarse candidate [rad].
+      tol: every feasible coarse pose within this distance [m] of the nearest feasible one
+        is refined (at most ``max_refine`` of them, nearest first): where the edge of the
+        feasible set runs almost along a circle about the goal (the free-pitch leg's goal
+        far ahead), the nearest coarse pose can lie in another part of that edge than the
+        optimum, and refining it alone missed the optimum by 11 mm (2.9 mm farther from the
+        goal).
 
     Returns:
       ``(p, q)``: the base position ``(2,)`` and the pose ``(nq,)``.
@@ -169,24 +177,32 @@ def closest_reachable(
     def base_p(q):
         return np.array([q[base.x] + base.origin[0], q[base.z] + base.origin[1]])
 
-    def search(hs, ks):
-        best = (np.inf, None)
-        for h in hs:
-            for k in ks:
-                q = _pose(robot, base, d, (h, k), foot0)
-                dist = np.linalg.norm(base_p(q) - goal)
-                if dist < best[0] and static_feasible(robot, q, mu, margin):
-                    best = (dist, q)
-        return best
+    def candidates(hs, ks):
+        """Feasible grid poses, nearest first: all within ``tol`` of the nearest one."""
+        poses = [(h, k, _pose(robot, base, d, (h, k), foot0)) for h in hs for k in ks]
+        dists = np.array([np.linalg.norm(base_p(q) - goal) for _, _, q in poses])
+        found = []
+        for i in np.argsort(dists, kind="stable"):
+            if found and dists[i] > found[0][0] + tol:
+                break
+            if static_feasible(robot, poses[i][2], mu, margin):
+                found.append((dists[i], poses[i]))
+                if len(found) >= max_refine:
+                    break
+        return found
 
     hs = np.arange(rng[0][0], rng[0][1] + 1e-9, coarse)
     ks = np.arange(rng[1][0], rng[1][1] + 1e-9, coarse)
-    dist, q = search(hs, ks)
-    if q is None:
+    coarse_best = candidates(hs, ks)
+    if not coarse_best:
         raise ValueError("no statically feasible pose with the foot in place was found.")
-    h0, k0 = q[act[0]], q[act[1]]
     span = np.arange(-coarse, coarse + 1e-12, fine)
-    hs = np.clip(h0 + span, *rng[0])
-    ks = np.clip(k0 + span, *rng[1])
-    _, q = search(np.unique(hs), np.unique(ks))
+    best = (np.inf, None)
+    for _, (h0, k0, _) in coarse_best:
+        fine_best = candidates(
+            np.unique(np.clip(h0 + span, *rng[0])), np.unique(np.clip(k0 + span, *rng[1]))
+        )
+        if fine_best and fine_best[0][0] < best[0]:
+            best = (fine_best[0][0], fine_best[0][1][2])
+    q = best[1]
     return base_p(q), q

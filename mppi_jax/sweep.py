@@ -532,6 +532,12 @@ def _batched_episode(controller, n_ticks: int, substeps: int, q0: np.ndarray):
             mppi=mppi.init(mcfg, jnp.zeros((T, robot.nu), robot.dtype), jax.random.key(seed)),
             last_q=q,
             last_qd=jnp.zeros(robot.nv, robot.dtype),
+            ref_angles=(
+                controller.projector.angles0(q)
+                if controller.projector is not None
+                else jnp.zeros(2, robot.dtype)
+            ),
+            ref_point=jnp.stack([q[base.x] + base.origin[0], q[base.z] + base.origin[1]]),
         )
         r = episode(params, cstate, q, start_arr)
         q = r["q"]

@@ -17,8 +17,17 @@ region shrunk by contact.SUPPORT_MARGIN (2 cm; the same margin the controller's 
 terms keep). Above the leg the margin does not move the point, (0, 0.7465): the knee on its
 stop, the CoM 5 cm inside the heel.
 
-Not tested because they do not pass (see the README): the goal far ahead ((stance x + 0.6,
-0.6)) on the rail leg within a few seconds, and on the free-pitch leg at all.
+Task 2, goal far ahead ((stance x + 0.6, 0.6)), rail leg: the same criteria; the closest
+point is (0.513, 0.521), the leg stretched towards the goal with the knee on its stop (the
+rail carries the pitch moment, so the margin does not move it). The controller gets there
+through its reference governor (mppi_jax.governor: the goal projected onto the poses it can
+hold, by Gauss-Newton on MJX kinematics, not reach.py's grid search), 2.7 to 4.1 mm from the
+reference at 6 s over seeds 0 to 2 (the governor keeps the ankle 0.05 rad inside its range,
+about 3 mm short of the reference). "No fall" there is the sweep's definition (the base stays
+above half its start height), since the base rightly goes 14 cm down on the way.
+
+Not tested because it does not pass (see the README): the goal far ahead on the free-pitch
+leg (it still falls over its toe).
 """
 
 import numpy as np
@@ -60,7 +69,15 @@ def test_fixed_seed_is_repeatable(reach):
     np.testing.assert_array_equal(again.tau, log.tau[:n])
 
 
-def _check_task2(name, task, duration):
+#: Task 2: every tick of the last second within this of the closest reachable point [m].
+SETTLE_TOL = 1e-2
+#: Task 2: total foot slip below this [m].
+SLIP_TOL = 1e-3
+
+
+def _check_task2(name, task, duration, fall_drop=0.05):
+    """``fall_drop``: the base may go at most this far below its start height [m] (``None``:
+    it must stay above half its start height, the sweep's "no fall")."""
     robot, controller = cli.build_controller(name, 100, 5)
     goal = cli.task_goal(task, sim.base_xz(controller.base, robot.q0))
     closest, _ = closest_reachable(robot, controller.base, goal, margin=SUPPORT_MARGIN)
@@ -68,11 +85,13 @@ def _check_task2(name, task, duration):
     s = sim.summarize(log, robot, goal)
     assert not s["any_nan"] and s["all_ok"]
     assert np.all(log.normal_force > 0) and np.all(log.n_contacts > 0)
-    assert s["total_slip"] < 1e-3 and s["zmp_inside"], s
-    assert np.all(log.q[:, controller.base.z] > robot.q0[controller.base.z] - 0.05)  # no fall
+    assert s["total_slip"] < SLIP_TOL and s["zmp_inside"], s
+    z0 = sim.base_xz(controller.base, robot.q0)[1]
+    floor = z0 - fall_drop if fall_drop is not None else 0.5 * z0
+    assert np.all(log.base_pos[:, 1] > floor)  # no fall
     last_second = log.t >= log.t[-1] - 1.0
     dist = np.linalg.norm(log.base_pos[last_second] - closest, axis=1)
-    assert np.all(dist < 1e-2), dist.max()
+    assert np.all(dist < SETTLE_TOL), dist.max()
 
 
 def test_task2_goal_above_rail_leg():
@@ -83,3 +102,10 @@ def test_task2_goal_above_free_leg():
     """The free-pitch leg rises onto its knee stop with the torso upright and balances there
     (an inverted pendulum on the ankle); before the balance-aware cost terms it fell back."""
     _check_task2("planar_leg_free", "unreachable-up", 4.0)
+
+
+def test_task2_goal_far_ahead_rail_leg():
+    """The rail leg stretches out towards a goal 0.6 m ahead and 6 cm down, at the 0.15 m/s
+    speed cap (about 4 s), and settles with its knee on the stop. Before the reference
+    governor it chased the unreachable goal along the knee-stop arc, its CoP on the toe."""
+    _check_task2("planar_leg", "unreachable-forward", 5.0, fall_drop=None)

@@ -1,0 +1,187 @@
+"""Reference governor: the goal MPPI tracks, projected onto the base positions the leg can hold.
+
+A horizon of T = 5 steps (25 ms) cannot foresee what chasing an unreachable goal does to the
+balance a second later: the base runs onto the edge of the workspace (the knee on its stop)
+or the centre of mass past the toe, and the cost only notices when it is too late. The
+governor removes the cause: at every tick it projects the commanded goal onto the set of
+base positions that are *statically holdable with the foot planted where it is now*, and the
+cost tracks that projected goal instead. For a reachable goal the projection is the goal
+itself (Task 1 is unchanged); for an unreachable one it is a point inside the holdable set,
+which MPPI approaches and settles on as it would on a reachable goal.
+
+The holdable set, in the leg's joint angles ``theta = (hip, knee)`` with the base pitch 0
+(the upright torso the cost asks for) and the ankle ``-(hip + knee)`` (the foot flat):
+
+  - every joint at least ``joint_margin`` inside its range;
+  - on a free-pitch base, the static ZMP (there: the centre of mass's x) at least
+    ``com_margin`` inside the sole. On the rail, which carries a pitch moment, the static
+    equilibrium has a free direction that can put the ZMP anywhere, so only the joint
+    ranges bound the set there.
+
+Method (deliberately not :mod:`mppi_jax.reach`'s, which is a grid search over the angles
+with MuJoCo C quantities and a linear feasibility test, so that Task 2's reference stays
+independent of the controller): a penalty formulation solved by damped, box-projected
+Gauss-Newton in the two angles, on MJX's kinematics (``mjx.kinematics`` + ``mjx.com_pos``)
+and its forward-mode Jacobian. The residuals are the base position error ``p(theta) - goal``
+and ``sqrt(penalty)`` times each violation of the linear (ankle range) and nonlinear (CoM)
+constraints; the hip and knee ranges are boxes and are enforced exactly by clipping. It is
+warm-started from the previous tick's angles (carried in the controller state), so a few
+iterations per tick suffice and a new goal is followed within a few ticks without any
+recompilation (the goal is traced). Jittable and vmappable (the sweeps vmap it over
+episodes).
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from mppi_jax.dynamics import _position_data
+
+__all__ = ["Projector", "make_projector"]
+
+#: Weight of the squared constraint violations against the squared goal error; at the
+#: optimum a violation is about ``|p - goal| / penalty`` [m] (0.05 mm for a goal 0.5 m off).
+PENALTY = 1.0e4
+#: Width of the smoothed CoM hinge [m]; at the optimum the CoM sits about 3 of them
+#: inside its line (where the penalty's pull balances the goal's).
+SMOOTH = 1.0e-3
+#: Levenberg-Marquardt damping of the 2x2 Gauss-Newton system [m^2/rad^2].
+DAMPING = 1.0e-4
+#: Largest angle change of one iteration [rad] (a trust region for the first ticks).
+MAX_STEP = 0.2
+#: Step lengths tried along each Gauss-Newton direction.
+ALPHAS = np.asarray([1.0, 0.5, 0.25, 0.125, 0.0625])
+
+
+class Projector(NamedTuple):
+    """The governor bound to a robot.
+
+    Attributes:
+      angles0: ``angles0(q) -> (2,)``: the (hip, knee) of a pose, the warm start.
+      project: ``project(goal, q, angles, com_margin, joint_margin, iters) -> (p, angles)``:
+        the projected goal world ``(x, z)`` and the angles that hold it, after ``iters``
+        (static) Gauss-Newton iterations from ``angles``, with the foot planted where it is
+        at ``q``.
+      pose: ``pose(angles, foot_xz) -> (p, com_x, ankle)``: base position, CoM x and ankle
+        angle of the flat-footed pose with the foot site at ``foot_xz``.
+    """
+
+    angles0: object
+    project: object
+    pose: object
+
+
+def make_projector(robot, base) -> Projector:
+    """Builds the governor's projection for a planar leg (hip, knee, ankle in actuator order).
+
+    Args:
+      robot: the robot.
+      base: its :class:`mppi_jax.controller.PlanarBase`.
+    """
+    m = robot.mj_model
+    act = [int(i) for i in robot.actuated_dofs]
+    if len(act) != 3:
+        raise ValueError(f"the governor needs a 3-joint planar leg; {robot.name} has {len(act)}.")
+    jnt = m.dof_jntid
+    q_lo = np.where(m.jnt_limited[jnt], m.jnt_range[jnt, 0], -np.inf)[act]
+    q_hi = np.where(m.jnt_limited[jnt], m.jnt_range[jnt, 1], np.inf)[act]
+    qadr = [int(m.jnt_qposadr[jnt[i]]) for i in act]
+    sid = int(robot.contact_sites[0])
+    heel, toe = robot.sole
+    free_pitch = base.pitch >= 0
+    dtype = robot.dtype
+    origin = np.asarray(base.origin)
+    # The flat-footed pose needs the three pitch angles to sum to zero: sum of the hinge
+    # axes' signs (all +y here) times the angles. Checked, not assumed.
+    axes = m.jnt_axis[jnt[act]]
+    if not np.allclose(axes, [[0, 1, 0]] * 3):
+        raise ValueError("the governor needs hip, knee and ankle hinges about +y.")
+
+    def pose(angles, foot_xz):
+        h, k = angles[0], angles[1]
+        q = jnp.zeros(robot.nq, dtype)
+        q = q.at[qadr[0]].set(h).at[qadr[1]].set(k).at[qadr[2]].set(-(h + k))
+        d = _position_data(robot, q)  # slides (and pitch) at zero
+        s = d.site_xpos[sid]
+        shift = foot_xz - jnp.stack([s[0], s[2]])
+        p = jnp.asarray(origin, dtype) + shift
+        com_x = d.subtree_com[0][0] + shift[0]
+        return p, com_x, -(h + k)
+
+    def residuals(angles, goal, foot_xz, com_margin, joint_margin):
+        p, com_x, ankle = pose(angles, foot_xz)
+        w = jnp.sqrt(jnp.asarray(PENALTY, dtype))
+        r = [p - goal]
+        r.append(
+            w
+            * jnp.stack(
+                [
+                    jnp.maximum(q_lo[2] + joint_margin - ankle, 0.0),
+                    jnp.maximum(ankle - (q_hi[2] - joint_margin), 0.0),
+                ]
+            )
+        )
+        if free_pitch:
+            lo = foot_xz[0] + heel + com_margin
+            hi = foot_xz[0] + toe - com_margin
+            # Smoothed hinge (softplus over SMOOTH): its slope reaches a few millimetres
+            # inside the line, so that Gauss-Newton sees the constraint before it steps
+            # across it and then slides along it (a plain hinge is invisible from inside,
+            # and the penalty stalls at the line instead of sliding).
+            sp = lambda x: SMOOTH * jax.nn.softplus(x / SMOOTH)
+            r.append(w * jnp.stack([sp(lo - com_x), sp(com_x - hi)]))
+        return jnp.concatenate(r)
+
+    def angles0(q):
+        q = jnp.asarray(q)
+        return jnp.stack([q[qadr[0]], q[qadr[1]]])
+
+    def project(goal, q, angles, com_margin, joint_margin, iters: int):
+        q = jnp.asarray(q)
+        goal = jnp.asarray(goal, dtype)
+        # Where the foot stands now (its contact site), at the measured pose.
+        d = _position_data(robot, q)
+        foot_xz = jnp.stack([d.site_xpos[sid][0], d.site_xpos[sid][2]])
+        lo = jnp.asarray(q_lo[:2], dtype) + joint_margin
+        hi = jnp.asarray(q_hi[:2], dtype) - joint_margin
+        args = (goal, foot_xz, com_margin, joint_margin)
+
+        def merit(th):
+            return jnp.sum(jnp.square(residuals(th, *args)))
+
+        def gn(_, th):
+            r = residuals(th, *args)
+            J = jax.jacfwd(residuals)(th, *args)
+            g = J.T @ r
+            # Active set of the boxes: an angle on its bound whose descent direction points
+            # out of the box is held there, and the step is solved in the other one (a joint
+            # solve clipped afterwards stalls at points that are not optimal).
+            held = ((th <= lo) & (g > 0)) | ((th >= hi) & (g < 0))
+            free = (~held).astype(dtype)
+            A = J.T @ J * jnp.outer(free, free) + jnp.diag(1.0 - free) + DAMPING * jnp.eye(2, dtype=dtype)
+            g = g * free
+            # 2x2 solve written out (no LAPACK call per tick).
+            det = A[0, 0] * A[1, 1] - A[0, 1] * A[1, 0]
+            step = jnp.stack(
+                [A[1, 1] * g[0] - A[0, 1] * g[1], A[0, 0] * g[1] - A[1, 0] * g[0]]
+            ) / det
+            step = step * jnp.minimum(1.0, MAX_STEP / jnp.maximum(jnp.max(jnp.abs(step)), 1e-12))
+            # Backtracking on the penalty merit, all trial lengths at once: the hinge
+            # penalty makes a full step from a feasible point overshoot into the violation.
+            trials = jnp.clip(th[None] - ALPHAS[:, None] * step[None], lo, hi)
+            f = jax.vmap(merit)(trials)
+            best = jnp.argmin(f)
+            return jnp.where(f[best] < merit(th), trials[best], th)
+
+        th = jnp.clip(jnp.asarray(angles, dtype), lo, hi)
+        th = jax.lax.fori_loop(0, iters, gn, th)
+        ok = jnp.all(jnp.isfinite(th))
+        th = jnp.where(ok, th, jnp.clip(angles0(q), lo, hi))
+        p, _, _ = pose(th, foot_xz)
+        return p, th
+
+    return Projector(angles0=angles0, project=project, pose=pose)
