@@ -12,6 +12,10 @@ One control tick (200 Hz by default)::
     plant: tau = tau* + Kp (q_des - q) - Kd qd                     (Eq 4, control.py)
 
 Choices the poster leaves open, and why (see README):
+  - A reference governor (``governor``, on by default; :mod:`mppi_jax.governor`): the cost
+    tracks the goal projected, every tick, onto the base positions the leg can hold with its
+    foot where it stands, so an unreachable goal is not chased onto the edge of the
+    workspace or of balance (which a 25 ms horizon cannot see coming).
   - ``sigma`` is a fraction of each actuator's torque limit (0.05 -> 4 N m at an 80 N m
     joint), so one value fits joints of different strength.
   - MPPI samples a correction about the static holding torque at the measured state, so the
