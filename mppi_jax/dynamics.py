@@ -421,6 +421,14 @@ def static_torques(robot: Robot, q: jax.Array) -> tuple[jax.Array, jax.Array]:
     return _static_torques(robot, q)
 
 
+def _com_and_frames(robot: Robot, q: jax.Array):
+    """Whole-body CoM ``(3,)`` and the contact frames at ``q``, by the path of ``TERMS_METHOD``."""
+    if _planar_path(robot):
+        return planar.com_and_frames(robot, q)
+    d = _position_data(robot, q)
+    return d.subtree_com[0], tuple((d.site_xpos[s], d.site_xmat[s]) for s in robot.contact_sites)
+
+
 @jax.jit
 def _contact_frame(robot: Robot, q):
     if _planar_path(robot):

@@ -21,8 +21,9 @@ The holdable set, in the leg's joint angles ``theta = (hip, knee)`` with the bas
 Method (deliberately not :mod:`mppi_jax.reach`'s, which is a grid search over the angles
 with MuJoCo C quantities and a linear feasibility test, so that Task 2's reference stays
 independent of the controller): a penalty formulation solved by damped, box-projected
-Gauss-Newton in the two angles, on MJX's kinematics (``mjx.kinematics`` + ``mjx.com_pos``)
-and its forward-mode Jacobian. The residuals are the base position error ``p(theta) - goal``
+Gauss-Newton in the two angles, on the robot's kinematics (the closed forms of
+:mod:`mppi_jax.planar`, or MJX's for a model that is not a planar tree) and its forward-mode
+Jacobian. The residuals are the base position error ``p(theta) - goal``
 and ``sqrt(penalty)`` times each violation of the linear (ankle range) and nonlinear (CoM)
 constraints; the hip and knee ranges are boxes and are enforced exactly by clipping. It is
 warm-started from the previous tick's angles (carried in the controller state), so a few
@@ -39,7 +40,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from mppi_jax.dynamics import _position_data
+from mppi_jax.dynamics import _com_and_frames
 
 __all__ = ["Projector", "make_projector"]
 
@@ -90,7 +91,7 @@ def make_projector(robot, base) -> Projector:
     q_lo = np.where(m.jnt_limited[jnt], m.jnt_range[jnt, 0], -np.inf)[act]
     q_hi = np.where(m.jnt_limited[jnt], m.jnt_range[jnt, 1], np.inf)[act]
     qadr = [int(m.jnt_qposadr[jnt[i]]) for i in act]
-    sid = int(robot.contact_sites[0])
+    site = 0  # the first contact site: the foot
     heel, toe = robot.sole
     free_pitch = base.pitch >= 0
     dtype = robot.dtype
@@ -105,11 +106,11 @@ def make_projector(robot, base) -> Projector:
         h, k = angles[0], angles[1]
         q = jnp.zeros(robot.nq, dtype)
         q = q.at[qadr[0]].set(h).at[qadr[1]].set(k).at[qadr[2]].set(-(h + k))
-        d = _position_data(robot, q)  # slides (and pitch) at zero
-        s = d.site_xpos[sid]
+        com, frames = _com_and_frames(robot, q)  # slides (and pitch) at zero
+        s = frames[site][0]
         shift = foot_xz - jnp.stack([s[0], s[2]])
         p = jnp.asarray(origin, dtype) + shift
-        com_x = d.subtree_com[0][0] + shift[0]
+        com_x = com[0] + shift[0]
         return p, com_x, -(h + k)
 
     def residuals(angles, goal, foot_xz, com_margin, joint_margin):
@@ -144,8 +145,8 @@ def make_projector(robot, base) -> Projector:
         q = jnp.asarray(q)
         goal = jnp.asarray(goal, dtype)
         # Where the foot stands now (its contact site), at the measured pose.
-        d = _position_data(robot, q)
-        foot_xz = jnp.stack([d.site_xpos[sid][0], d.site_xpos[sid][2]])
+        s = _com_and_frames(robot, q)[1][site][0]
+        foot_xz = jnp.stack([s[0], s[2]])
         lo = jnp.asarray(q_lo[:2], dtype) + joint_margin
         hi = jnp.asarray(q_hi[:2], dtype) - joint_margin
         args = (goal, foot_xz, com_margin, joint_margin)

@@ -35,7 +35,7 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 
-__all__ = ["PlanarTree", "describe", "why_not_planar", "terms_and_frames", "frames"]
+__all__ = ["PlanarTree", "describe", "why_not_planar", "terms_and_frames", "frames", "com_and_frames"]
 
 _TOL = 1e-9
 
@@ -100,6 +100,10 @@ def why_not_planar(m: mujoco.MjModel, sites=()) -> list[str]:
         why.append("gravity compensation (body_gravcomp)")
     if m.opt.density != 0 or m.opt.viscosity != 0 or np.any(m.opt.wind != 0):
         why.append("fluid forces (density, viscosity or wind)")
+    off = int(m.opt.disableflags)
+    for flag in ("mjDSBL_GRAVITY", "mjDSBL_SPRING", "mjDSBL_DAMPER"):
+        if off & int(getattr(mujoco.mjtDisableBit, flag)):
+            why.append(f"{flag} is set (the closed forms always apply gravity, springs, dampers)")
     for j in range(m.njnt):
         name = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, j) or f"#{j}"
         t = int(m.jnt_type[j])
@@ -307,6 +311,24 @@ def frames(robot, q):
         r, a = kin.point(b, local)
         out.append(_site_frame(r, a + angle, q.dtype))
     return tuple(out)
+
+
+def com_and_frames(robot, q):
+    """The whole-body centre of mass ``(3,)`` and the contact frames at ``q`` (positions only)."""
+    tree = _tree(robot)
+    kin = _Kin(tree, q, robot.nv)
+    com, mass = [kin.zero] * 3, 0.0
+    for b, body in enumerate(tree.bodies):
+        if b == 0 or body.mass == 0.0:
+            continue
+        r, _ = kin.point(b, body.ipos)
+        com = [c + body.mass * x for c, x in zip(com, r)]
+        mass += body.mass
+    out = []
+    for b, local, angle in tree.sites:
+        r, a = kin.point(b, local)
+        out.append(_site_frame(r, a + angle, q.dtype))
+    return jnp.stack(com).astype(q.dtype) / (mass if mass > 0 else 1.0), tuple(out)
 
 
 def terms_and_frames(robot, q, qd):
