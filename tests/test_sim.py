@@ -224,8 +224,20 @@ def test_cli_bad_args(args, needle, capsys, tmp_path):
     assert needle in capsys.readouterr().err
 
 
+@pytest.fixture(scope="module")
+def mjx_episodes(setup):
+    """Two MJX-plant episodes of 3 s in one compiled, vmapped program (shared by the tests
+    below): the reach goal, and a goal 2 cm further along (+x, -z)."""
+    robot, controller, _, _ = setup
+    goal = cli.task_goal("reach", sim.base_xz(controller.base, robot.q0))
+    goals = [np.asarray(goal), np.asarray(goal) + [0.02, -0.02]]
+    batch = jax.tree.map(lambda *x: jnp.stack(x), *[controller.make_params(goal=g) for g in goals])
+    keys = jax.random.split(jax.random.key(0), 2)
+    return goals, sim.run_mjx_batch(controller, batch, keys, duration=3.0)
+
+
 @pytest.mark.slow
-def test_run_mjx_matches_mujoco(setup):
+def test_run_mjx_matches_mujoco(setup, mjx_episodes):
     """Task 1 (reach) on the MJX plant: the same outcome as on the MuJoCo C plant.
 
     Both plants come from the same MjModel, so they share the contact model; they differ in
@@ -234,9 +246,10 @@ def test_run_mjx_matches_mujoco(setup):
     within 2 mm (the success radius is 5 mm).
     """
     robot, controller, _, _ = setup
-    goal = cli.task_goal("reach", sim.base_xz(controller.base, robot.q0))
+    goals, batch = mjx_episodes
+    goal = goals[0]
+    log = jax.tree.map(lambda x: x[0], batch)
     params = controller.make_params(goal=goal)
-    log = sim.run_mjx(controller, params, duration=3.0)
     ref = sim.run_mujoco(controller, params, duration=3.0)
     n = 600
     assert log.q.shape == (n, robot.nq) and log.tau.shape == (n, robot.nu)
@@ -252,18 +265,15 @@ def test_run_mjx_matches_mujoco(setup):
 
 
 @pytest.mark.slow
-def test_run_mjx_batch(setup):
-    robot, controller, goal, _ = setup
-    goals = [goal, np.asarray(goal) + [0.02, -0.02]]
-    ps = [controller.make_params(goal=g) for g in goals]
-    batch = jax.tree.map(lambda *x: jnp.stack(x), *ps)
-    keys = jax.random.split(jax.random.key(0), 2)
-    log = sim.run_mjx_batch(controller, batch, keys, duration=0.1)
-    assert log.q.shape == (2, 20, robot.nq) and log.base_error.shape == (2, 20)
+def test_run_mjx_batch(setup, mjx_episodes):
+    robot, _, _, _ = setup
+    goals, log = mjx_episodes
+    assert log.q.shape == (2, 600, robot.nq) and log.base_error.shape == (2, 600)
     assert np.all(np.isfinite(log.q)) and np.all(log.n_contacts > 0)
+    start = log.base_pos[:, 0]
     np.testing.assert_allclose(
-        log.base_error[:, 0], np.linalg.norm(np.subtract(goals, goal), axis=1), atol=1e-6
+        log.base_error[:, 0], np.linalg.norm(np.subtract(goals, start), axis=1), atol=1e-6
     )
-    # Each episode follows its own goal: the second one moves towards (+x, -z).
-    d = log.base_pos[1, -1] - log.base_pos[1, 0]
-    assert d[0] > 0 and d[1] < 0
+    # Each episode follows its own goal: the second one ends 2 cm further along (+x, -z).
+    d = log.base_pos[1, -1] - log.base_pos[0, -1]
+    assert d[0] > 0.01 and d[1] < -0.01
