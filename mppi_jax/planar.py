@@ -304,13 +304,7 @@ def _tree(robot) -> PlanarTree:
 
 def frames(robot, q):
     """World position ``(3,)`` and rotation ``(3, 3)`` of each contact site at ``q``."""
-    tree = _tree(robot)
-    kin = _Kin(tree, q, robot.nv)
-    out = []
-    for b, local, angle in tree.sites:
-        r, a = kin.point(b, local)
-        out.append(_site_frame(r, a + angle, q.dtype))
-    return tuple(out)
+    return com_and_frames(robot, q)[1]
 
 
 def com_and_frames(robot, q):
