@@ -13,7 +13,8 @@ shared machine hits them alike:
   fast path of a model that is not a planar tree.
 - ``straightforward``: the same controller through the straightforward MJX path: ``Jcdot qd``
   by a ``jax.jvp`` through MJX's kinematics and the solves by ``jax.scipy.linalg`` (LAPACK
-  calls on a CPU), the rigid-body terms from MJX. Same physics to rounding (``tests/test_dynamics.py``).
+  calls on a CPU), the rigid-body terms from MJX. Same physics to rounding
+  (``tests/test_dynamics.py``).
 - ``mujoco_rollout``: the same MPPI (same sampling about the holding torque, same tracking,
   ZMP and unilateral cost terms, same relative temperature and update) in NumPy, with the
   rollouts done by MuJoCo's native multi-threaded ``mujoco.rollout`` (all cores, persistent

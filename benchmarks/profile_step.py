@@ -96,62 +96,68 @@ def main(argv=None) -> int:
     from mppi_jax import runtime
 
     runtime.tune_cpu()
-    import jax
-
-    import mppi_jax as mj
-
     results = []
     for v in a.variants:
-        stop_path, unroll = v.split(":")
-        robot = mj.load_robot(a.model)
-        ctrl = mj.make_controller(
-            robot,
-            mj.ControllerConfig(
-                num_samples=a.samples,
-                horizon=a.horizon,
-                stop_path=stop_path,
-                scan_unroll=int(unroll),
-            ),
-        )
-        base = ctrl.base
-        goal = np.array(
-            [robot.q0[base.x] + base.origin[0] + 0.03, robot.q0[base.z] + base.origin[1] - 0.03]
-        )
-        params = ctrl.make_params(goal=goal)
-        state = [ctrl.init(params, robot.q0, jax.random.PRNGKey(0))]
-        q_np = np.asarray(robot.q0, np.float32)
-        qd_np = np.zeros(robot.nv, np.float32)
-        q_dev, qd_dev = jax.device_put(q_np), jax.device_put(qd_np)
-
-        def host_tick():
-            out, state[0] = ctrl.step(params, state[0], q_np, qd_np)
-            return np.asarray(out.tau_star)
-
-        def device_tick():
-            out, state[0] = ctrl.step(params, state[0], q_dev, qd_dev)
-            out.tau_star.block_until_ready()
-
-        t0 = time.perf_counter()
-        host_tick()
-        compile_s = time.perf_counter() - t0
-        for _ in range(20):
-            host_tick()
-        row = {
-            "variant": v,
-            "model": a.model,
-            "N": a.samples,
-            "T": a.horizon,
-            "device": jax.devices()[0].device_kind,
-            "compile_s": compile_s,
-            "host_tick_ms": _median_ms(host_tick, a.ticks),
-            "device_tick_ms": _median_ms(device_tick, a.ticks),
-        }
-        row.update(_trace(device_tick, a.trace_ticks))
+        row = _profile(a, v)
         results.append(row)
         print(json.dumps(row, indent=1), flush=True)
     if a.out:
         a.out.write_text(json.dumps(results, indent=1))
     return 0
+
+
+def _profile(a, v: str) -> dict:
+    """Builds, compiles and profiles one variant ``stop_path:scan_unroll``."""
+    import jax
+
+    import mppi_jax as mj
+
+    stop_path, unroll = v.split(":")
+    robot = mj.load_robot(a.model)
+    ctrl = mj.make_controller(
+        robot,
+        mj.ControllerConfig(
+            num_samples=a.samples,
+            horizon=a.horizon,
+            stop_path=stop_path,
+            scan_unroll=int(unroll),
+        ),
+    )
+    base = ctrl.base
+    goal = np.array(
+        [robot.q0[base.x] + base.origin[0] + 0.03, robot.q0[base.z] + base.origin[1] - 0.03]
+    )
+    params = ctrl.make_params(goal=goal)
+    state = [ctrl.init(params, robot.q0, jax.random.PRNGKey(0))]
+    q_np = np.asarray(robot.q0, np.float32)
+    qd_np = np.zeros(robot.nv, np.float32)
+    q_dev, qd_dev = jax.device_put(q_np), jax.device_put(qd_np)
+
+    def host_tick():
+        out, state[0] = ctrl.step(params, state[0], q_np, qd_np)
+        return np.asarray(out.tau_star)
+
+    def device_tick():
+        out, state[0] = ctrl.step(params, state[0], q_dev, qd_dev)
+        out.tau_star.block_until_ready()
+
+    t0 = time.perf_counter()
+    host_tick()
+    compile_s = time.perf_counter() - t0
+    for _ in range(20):
+        host_tick()
+    row = {
+        "variant": v,
+        "model": a.model,
+        "N": a.samples,
+        "T": a.horizon,
+        "device": jax.devices()[0].device_kind,
+        "compile_s": compile_s,
+        "host_tick_ms": _median_ms(host_tick, a.ticks),
+        "device_tick_ms": _median_ms(device_tick, a.ticks),
+    }
+    row.update(_trace(device_tick, a.trace_ticks))
+    return row
 
 
 if __name__ == "__main__":

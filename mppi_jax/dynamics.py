@@ -23,10 +23,10 @@ agree to rounding (``tests/test_planar.py``), and both are checked against MuJoC
 
 ``M`` is factorised once by Cholesky and never inverted. ``Jcdot qd`` is exact: in closed
 form, or on the MJX path MJX's analytic Jacobian derivative from its velocity pass, or
-(fallback) the forward-mode derivative of ``q -> Jc(q) qd`` along ``qd``. ``Lambda_c`` is applied through a
-Cholesky solve when the contact Jacobian has full row rank, and through an eigenvalue-cut
-pseudo-inverse when it does not (e.g. heel and toe points stacked on one flat foot: 4 rows
-of rank 3), which gives the minimum-norm wrench and no NaN.
+(fallback) the forward-mode derivative of ``q -> Jc(q) qd`` along ``qd``. ``Lambda_c`` is
+applied through a Cholesky solve when the contact Jacobian has full row rank, and through
+an eigenvalue-cut pseudo-inverse when it does not (e.g. heel and toe points stacked on one
+flat foot: 4 rows of rank 3), which gives the minimum-norm wrench and no NaN.
 
 Accuracy: in float64 the contact condition holds to ~1e-12 and M, h, Jc match MuJoCo C to
 ~1e-12 relative; in float32 to ~1e-5 relative (the rounding of a few hundred flops on

@@ -129,11 +129,14 @@ def make_projector(robot, base) -> Projector:
         if free_pitch:
             lo = foot_xz[0] + heel + com_margin
             hi = foot_xz[0] + toe - com_margin
+
             # Smoothed hinge (softplus over SMOOTH): its slope reaches a few millimetres
             # inside the line, so that Gauss-Newton sees the constraint before it steps
             # across it and then slides along it (a plain hinge is invisible from inside,
             # and the penalty stalls at the line instead of sliding).
-            sp = lambda x: SMOOTH * jax.nn.softplus(x / SMOOTH)
+            def sp(x):
+                return SMOOTH * jax.nn.softplus(x / SMOOTH)
+
             r.append(w * jnp.stack([sp(lo - com_x), sp(com_x - hi)]))
         return jnp.concatenate(r)
 
@@ -163,13 +166,17 @@ def make_projector(robot, base) -> Projector:
             # solve clipped afterwards stalls at points that are not optimal).
             held = ((th <= lo) & (g > 0)) | ((th >= hi) & (g < 0))
             free = (~held).astype(dtype)
-            A = J.T @ J * jnp.outer(free, free) + jnp.diag(1.0 - free) + DAMPING * jnp.eye(2, dtype=dtype)
+            A = (
+                J.T @ J * jnp.outer(free, free)
+                + jnp.diag(1.0 - free)
+                + DAMPING * jnp.eye(2, dtype=dtype)
+            )
             g = g * free
             # 2x2 solve written out (no LAPACK call per tick).
             det = A[0, 0] * A[1, 1] - A[0, 1] * A[1, 0]
-            step = jnp.stack(
-                [A[1, 1] * g[0] - A[0, 1] * g[1], A[0, 0] * g[1] - A[1, 0] * g[0]]
-            ) / det
+            step = (
+                jnp.stack([A[1, 1] * g[0] - A[0, 1] * g[1], A[0, 0] * g[1] - A[1, 0] * g[0]]) / det
+            )
             step = step * jnp.minimum(1.0, MAX_STEP / jnp.maximum(jnp.max(jnp.abs(step)), 1e-12))
             # Backtracking on the penalty merit, all trial lengths at once: the hinge
             # penalty makes a full step from a feasible point overshoot into the violation.

@@ -35,7 +35,14 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 
-__all__ = ["PlanarTree", "describe", "why_not_planar", "terms_and_frames", "frames", "com_and_frames"]
+__all__ = [
+    "PlanarTree",
+    "describe",
+    "why_not_planar",
+    "terms_and_frames",
+    "frames",
+    "com_and_frames",
+]
 
 _TOL = 1e-9
 
@@ -256,7 +263,7 @@ class _Kin:
         return vx, vz, w
 
     def bias_accel(self, r, chain, qd):
-        """``Jdot qd`` of the point ``r`` moved by ``chain`` (x, z): its acceleration at ``qdd = 0``."""
+        """``Jdot qd`` (x, z) of the point ``r`` moved by ``chain``: its acceleration at qdd = 0."""
         vr = self.velocity(self.columns(r, chain), qd)
         ax = az = self.zero
         for j in chain:
@@ -288,9 +295,7 @@ def _dense(cols, nv, zero):
 def _site_frame(pos, angle, dtype):
     c, s = jnp.cos(angle), jnp.sin(angle)
     one, zero = jnp.ones((), dtype), jnp.zeros((), dtype)
-    R = jnp.stack(
-        [jnp.stack([c, zero, s]), jnp.stack([zero, one, zero]), jnp.stack([-s, zero, c])]
-    )
+    R = jnp.stack([jnp.stack([c, zero, s]), jnp.stack([zero, one, zero]), jnp.stack([-s, zero, c])])
     return jnp.stack([pos[0], pos[1], pos[2]]).astype(dtype), R.astype(dtype)
 
 

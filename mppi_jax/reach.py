@@ -158,6 +158,7 @@ def closest_reachable(
         far ahead), the nearest coarse pose can lie in another part of that edge than the
         optimum, and refining it alone missed the optimum by 11 mm (2.9 mm farther from the
         goal).
+      max_refine: the most coarse candidates refined.
 
     Returns:
       ``(p, q)``: the base position ``(2,)`` and the pose ``(nq,)``.

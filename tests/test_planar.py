@@ -77,13 +77,24 @@ def _variant(tmp_path: Path, name: str, edits) -> Path:
 # position, more armature, the shank turned about y (and its knee moved to keep the pose),
 # a joint whose qpos0 is not zero (ref), and the whole leg hanging on a turned body.
 _FEATURES = [
-    ('<joint name="hip" type="hinge" axis="0 1 0" range="-2.0 1.2"/>',
-     '<joint name="hip" type="hinge" axis="0 -1 0" range="-1.2 2.0" damping="0.7" armature="0.05"/>'),
-    ('<joint name="knee" type="hinge" axis="0 1 0" range="0.2 2.6"/>',
-     '<joint name="knee" type="hinge" axis="0 1 0" range="0.2 2.6" stiffness="3" springref="0.4" ref="0.1" pos="0.01 0 0.02"/>'),
-    ('<body name="shank" pos="0 0 -0.35">', '<body name="shank" pos="0.02 0 -0.35" euler="0 0.3 0">'),
-    ('<joint name="base_z" type="slide" axis="0 0 1" armature="0"/>',
-     '<joint name="base_z" type="slide" axis="0.3 0 1" armature="0.02" damping="0.2"/>'),
+    (
+        '<joint name="hip" type="hinge" axis="0 1 0" range="-2.0 1.2"/>',
+        '<joint name="hip" type="hinge" axis="0 -1 0" range="-1.2 2.0" damping="0.7" '
+        'armature="0.05"/>',
+    ),
+    (
+        '<joint name="knee" type="hinge" axis="0 1 0" range="0.2 2.6"/>',
+        '<joint name="knee" type="hinge" axis="0 1 0" range="0.2 2.6" stiffness="3" '
+        'springref="0.4" ref="0.1" pos="0.01 0 0.02"/>',
+    ),
+    (
+        '<body name="shank" pos="0 0 -0.35">',
+        '<body name="shank" pos="0.02 0 -0.35" euler="0 0.3 0">',
+    ),
+    (
+        '<joint name="base_z" type="slide" axis="0 0 1" armature="0"/>',
+        '<joint name="base_z" type="slide" axis="0.3 0 1" armature="0.02" damping="0.2"/>',
+    ),
 ]
 
 
@@ -137,7 +148,12 @@ def test_non_planar_model_falls_back_to_mjx(tmp_path):
     path = _variant(
         tmp_path,
         "tilted",
-        [('<joint name="hip" type="hinge" axis="0 1 0"', '<joint name="hip" type="hinge" axis="0.2 1 0"')],
+        [
+            (
+                '<joint name="hip" type="hinge" axis="0 1 0"',
+                '<joint name="hip" type="hinge" axis="0.2 1 0"',
+            )
+        ],
     )
     with jax.enable_x64(True):
         robot = mj.load_robot(path, keyframe=0)
@@ -162,7 +178,11 @@ def test_terms_method_switch_gives_same_dynamics(monkeypatch):
     def run():
         with jax.enable_x64(True):
             robot = mj.load_robot("planar_leg_free")  # a fresh instance: traced anew
-            f = jax.jit(jax.vmap(lambda q, qd, t: dynamics._contact_dynamics(robot, q, qd, t, None, None, 0.0)))
+            f = jax.jit(
+                jax.vmap(
+                    lambda q, qd, t: dynamics._contact_dynamics(robot, q, qd, t, None, None, 0.0)
+                )
+            )
             return f(jnp.asarray(q), jnp.asarray(qd), jnp.asarray(tau))
 
     a = run()
