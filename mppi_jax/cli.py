@@ -106,6 +106,15 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="MPPI lambda, relative (default: the controller's)",
     )
+    r.add_argument(
+        "--weight",
+        action="append",
+        type=_weight_values,
+        default=[],
+        metavar="NAME=V",
+        help="set a cost weight (repeatable; mppi_jax.cost.CostWeights), e.g. capture=5000 "
+        "ref_speed=0.03",
+    )
     r.add_argument("--plant", choices=PLANTS, default="mujoco")
     r.add_argument(
         "--weighting",
@@ -372,6 +381,17 @@ def _run(args, parser) -> int:
         kw["sigma"] = args.sigma
     if args.temperature is not None:
         kw["temperature"] = args.temperature
+    if args.weight:
+        from mppi_jax.cost import CostWeights
+
+        w = {}
+        for name, vals in args.weight:
+            if name not in CostWeights._fields:
+                parser.error(f"--weight {name}: unknown cost weight; see mppi_jax.cost.CostWeights")
+            if len(vals) != 1:
+                parser.error(f"--weight {name}: one value (run), got {vals}")
+            w[name] = vals[0]
+        kw["weights"] = CostWeights(**w)
     try:
         params = controller.make_params(goal=goal, **kw)
     except ValueError as e:
@@ -414,6 +434,7 @@ def _run(args, parser) -> int:
         "horizon": args.horizon,
         "sigma": [float(f"{v:.6g}") for v in np.asarray(params.sigma)],
         "temperature": float(f"{float(params.temperature):.6g}"),
+        "weights": {name: vals[0] for name, vals in args.weight},
         "seed": args.seed,
         "summary": summary,
     }

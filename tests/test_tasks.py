@@ -26,8 +26,14 @@ reference at 6 s over seeds 0 to 2 (the governor keeps the ankle 0.05 rad inside
 about 3 mm short of the reference). "No fall" there is the sweep's definition (the base stays
 above half its start height), since the base rightly goes 14 cm down on the way.
 
-Not tested because it does not pass (see the README): the goal far ahead on the free-pitch
-leg (it still falls over its toe).
+Task 2, goal far ahead, free-pitch leg: the same criteria; the closest point with the 2 cm
+margin is (0.1492, 0.7300) (the knee on its stop, the CoM 2 cm inside the toe). With the
+defaults it falls over its toe; it passes with the settings of FREE_FAR (a 10-step horizon,
+the capture-point weight 5x and the governor's reference moving at 0.03 m/s; see the README
+for why each): 0.6 to 0.7 mm from the reference at 7 s over seeds 0 to 2 (at most 0.84 mm over
+the last second), at rest from about 5 s. The plant's CoP kept 10.7 and 8.5 mm inside the
+sole in seeds 0 and 2; in seed 1 it touched the toe for a few ticks at 4.0 s (the heel
+unloaded), inside the summary's 0.1 mm tolerance, so there the criteria hold with no margin.
 """
 
 import numpy as np
@@ -36,6 +42,7 @@ from conftest import MODELS
 
 from mppi_jax import cli, sim
 from mppi_jax.contact import SUPPORT_MARGIN
+from mppi_jax.cost import CostWeights
 from mppi_jax.reach import closest_reachable
 
 
@@ -75,13 +82,16 @@ SETTLE_TOL = 1e-2
 SLIP_TOL = 1e-3
 
 
-def _check_task2(name, task, duration, fall_drop=0.05):
+def _check_task2(name, task, duration, fall_drop=0.05, horizon=5, weights=None):
     """``fall_drop``: the base may go at most this far below its start height [m] (``None``:
-    it must stay above half its start height, the sweep's "no fall")."""
-    robot, controller = cli.build_controller(name, 100, 5)
+    it must stay above half its start height, the sweep's "no fall"). ``horizon`` and
+    ``weights`` (a :class:`mppi_jax.cost.CostWeights`; ``None``: the defaults) are the
+    controller's."""
+    robot, controller = cli.build_controller(name, 100, horizon)
     goal = cli.task_goal(task, sim.base_xz(controller.base, robot.q0))
     closest, _ = closest_reachable(robot, controller.base, goal, margin=SUPPORT_MARGIN)
-    log = sim.run_mujoco(controller, controller.make_params(goal=goal), duration=duration)
+    params = controller.make_params(goal=goal, weights=weights)
+    log = sim.run_mujoco(controller, params, duration=duration)
     s = sim.summarize(log, robot, goal)
     assert not s["any_nan"] and s["all_ok"]
     assert np.all(log.normal_force > 0) and np.all(log.n_contacts > 0)
@@ -109,3 +119,17 @@ def test_task2_goal_far_ahead_rail_leg():
     speed cap (about 4 s), and settles with its knee on the stop. Before the reference
     governor it chased the unreachable goal along the knee-stop arc, its CoP on the toe."""
     _check_task2("planar_leg", "unreachable-forward", 5.0, fall_drop=None)
+
+
+#: The free-pitch leg's far-ahead settings: MPPI horizon [steps] and cost weights. The
+#: capture-point weight 5000 (default 1000) makes braking worth its ZMP cost near the toe
+#: (with 1000, the 1 cm ZMP margin term outweighed it and the CoM rolled past its line);
+#: the reference's 0.03 m/s keeps the approach slow (at 0.05 the CoP touched the toe in all three
+#: seeds); the 50 ms horizon sees the braking.
+FREE_FAR = dict(horizon=10, weights=CostWeights(capture=5000.0, ref_speed=0.03))
+
+
+def test_task2_goal_far_ahead_free_leg():
+    """The free-pitch leg leans out onto its knee stop, its CoM brought to rest 2 cm inside the
+    toe, and balances there (at rest from about 5 s; the last second is checked)."""
+    _check_task2("planar_leg_free", "unreachable-forward", 6.0, **FREE_FAR)
