@@ -132,6 +132,13 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--video", action="store_true", help="also render an mp4 (needs OpenGL)")
     r.add_argument("--seed", type=int, default=0, help="PRNG seed of the controller [0]")
     r.add_argument(
+        "--governor",
+        choices=("auto", "on", "off"),
+        default="auto",
+        help="reference governor: auto (on for the rail leg, off for the free-pitch leg), "
+        "on or off [auto]",
+    )
+    r.add_argument(
         "--no-cpu-tuning",
         action="store_true",
         help="keep XLA's default CPU threading (see mppi_jax.runtime; default: tuned)",
@@ -276,6 +283,7 @@ def build_controller(
     weighting: str = "trajectory",
     zmp: str = "smooth",
     stop_path: str = "branch",
+    governor: bool | None = None,
 ):
     """Loads the robot and builds its controller (cached: repeated runs compile once).
 
@@ -287,6 +295,7 @@ def build_controller(
       zmp: ZMP penalty variant.
       stop_path: ``ControllerConfig.stop_path`` (``"always"`` for controllers vmapped over
         episodes).
+      governor: ``ControllerConfig.governor`` (``None``: the model's default).
 
     Returns:
       ``(robot, controller)``.
@@ -301,6 +310,7 @@ def build_controller(
         weighting=weighting,
         zmp_penalty=zmp,
         stop_path=stop_path,
+        governor=governor,
     )
     controller = make_controller(robot, cfg)
     return robot, controller
@@ -371,8 +381,9 @@ def _run(args, parser) -> int:
     if args.task != "custom" and args.goal is not None:
         parser.error(f"--goal is only used with --task custom (got --task {args.task})")
 
+    governor = {"auto": None, "on": True, "off": False}[args.governor]
     robot, controller = build_controller(
-        args.model, args.samples, args.horizon, args.weighting, args.zmp
+        args.model, args.samples, args.horizon, args.weighting, args.zmp, governor=governor
     )
     stance = sim.base_xz(controller.base, robot.q0)
     goal = task_goal(args.task, stance, args.goal)
@@ -436,6 +447,7 @@ def _run(args, parser) -> int:
         "temperature": float(f"{float(params.temperature):.6g}"),
         "weights": {name: vals[0] for name, vals in args.weight},
         "seed": args.seed,
+        "governor": args.governor,
         "summary": summary,
     }
     js = out / f"{stem}.json"

@@ -12,10 +12,10 @@ One control tick (200 Hz by default)::
     plant: tau = tau* + Kp (q_des - q) - Kd qd                     (Eq 4, control.py)
 
 Choices the poster leaves open, and why (see README):
-  - A reference governor (``governor``, on by default; :mod:`mppi_jax.governor`): the cost
-    tracks the goal projected, every tick, onto the base positions the leg can hold with its
-    foot where it stands, so an unreachable goal is not chased onto the edge of the
-    workspace or of balance (which a 25 ms horizon cannot see coming).
+  - A reference governor (``governor``; :mod:`mppi_jax.governor`; by default on where the
+    base pitch is held, the rail): the cost tracks the goal projected, every tick, onto the
+    base positions the leg can hold with its foot where it stands, so an unreachable goal is
+    not chased onto the edge of the workspace (which a 25 ms horizon cannot see coming).
   - ``sigma`` is a fraction of each actuator's torque limit (0.05 -> 4 N m at an 80 N m
     joint), so one value fits joints of different strength.
   - MPPI samples a correction about the static holding torque at the measured state, so the
@@ -148,13 +148,18 @@ class ControllerConfig:
       sample_devices: split the ``N`` rollouts over the first ``k`` of ``jax.devices()``
         (``None``: all of them; 1: no split). ``N`` must be a multiple of ``k``. The
         result is the same to rounding; see :attr:`mppi_jax.mppi.MPPIConfig.sample_mesh`.
-      governor: the reference governor (default on; :mod:`mppi_jax.governor`): at every tick
+      governor: the reference governor (:mod:`mppi_jax.governor`): at every tick
         the goal is projected onto the base positions the leg can hold still with its foot
         where it stands (joints ``CostWeights.limit_margin`` inside their ranges; on a
         free-pitch base the CoM ``CostWeights.governor_margin`` inside the sole), and the
         cost tracks that point. A reachable goal is its own projection; an unreachable one
         is no longer chased onto the edge of the workspace or of balance, which a 25 ms
-        horizon cannot see coming.
+        horizon cannot see coming. ``None`` (default): on where the base pitch is held (the
+        rail leg), off on a free-pitch base. There its target keeps the knee
+        ``limit_margin`` off its stop, where the free-pitch leg standing straight under a
+        goal above it lost its balance (seeds 1 and 2 fell; without the governor its
+        capture-point terms hold it, pressing the knee on its stop); the goal far ahead
+        needs it there, with a longer horizon (see README).
       governor_iters: Gauss-Newton iterations of the projection per tick (warm-started from
         the last tick's, so a few suffice; a new goal is followed within a few ticks).
     """
@@ -168,10 +173,12 @@ class ControllerConfig:
     scan_unroll: int = 1
     sample_devices: int | None = 1
     stop_path: str = "branch"
-    governor: bool = True
+    governor: bool | None = None
     governor_iters: int = 2
 
     def __post_init__(self):
+        if self.governor not in (None, True, False):
+            raise ValueError(f"governor={self.governor!r}: pass True, False or None (auto).")
         gi = self.governor_iters
         if isinstance(gi, bool) or not isinstance(gi, (int, np.integer)) or gi < 1:
             raise ValueError(f"governor_iters={gi!r} must be an int >= 1.")
@@ -350,7 +357,8 @@ def make_controller(robot: Robot, config: ControllerConfig | None = None) -> Con
     use_capture = base.pitch >= 0
     total_mass = float(np.sum(m.body_mass))
     T = config.horizon
-    proj = make_projector(robot, base) if config.governor else None
+    use_governor = config.governor if config.governor is not None else base.pitch < 0
+    proj = make_projector(robot, base) if use_governor else None
 
     def stage_cost(params, x, out, frames, k):
         w = params.weights

@@ -36,6 +36,7 @@ sole in seeds 0 and 2; in seed 1 it touched the toe for a few ticks at 4.0 s (th
 unloaded), inside the summary's 0.1 mm tolerance, so there the criteria hold with no margin.
 """
 
+import jax
 import numpy as np
 import pytest
 from conftest import MODELS
@@ -82,16 +83,18 @@ SETTLE_TOL = 1e-2
 SLIP_TOL = 1e-3
 
 
-def _check_task2(name, task, duration, fall_drop=0.05, horizon=5, weights=None):
+def _check_task2(
+    name, task, duration, fall_drop=0.05, horizon=5, weights=None, governor=None, seed=0
+):
     """``fall_drop``: the base may go at most this far below its start height [m] (``None``:
-    it must stay above half its start height, the sweep's "no fall"). ``horizon`` and
-    ``weights`` (a :class:`mppi_jax.cost.CostWeights`; ``None``: the defaults) are the
-    controller's."""
-    robot, controller = cli.build_controller(name, 100, horizon)
+    it must stay above half its start height, the sweep's "no fall"). ``horizon``,
+    ``weights`` (a :class:`mppi_jax.cost.CostWeights`; ``None``: the defaults) and
+    ``governor`` (``None``: the model's default) are the controller's; ``seed`` its PRNG's."""
+    robot, controller = cli.build_controller(name, 100, horizon, governor=governor)
     goal = cli.task_goal(task, sim.base_xz(controller.base, robot.q0))
     closest, _ = closest_reachable(robot, controller.base, goal, margin=SUPPORT_MARGIN)
     params = controller.make_params(goal=goal, weights=weights)
-    log = sim.run_mujoco(controller, params, duration=duration)
+    log = sim.run_mujoco(controller, params, duration=duration, key=jax.random.key(seed))
     s = sim.summarize(log, robot, goal)
     assert not s["any_nan"] and s["all_ok"]
     assert np.all(log.normal_force > 0) and np.all(log.n_contacts > 0)
@@ -108,10 +111,14 @@ def test_task2_goal_above_rail_leg():
     _check_task2("planar_leg", "unreachable-up", 4.0)
 
 
-def test_task2_goal_above_free_leg():
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_task2_goal_above_free_leg(seed):
     """The free-pitch leg rises onto its knee stop with the torso upright and balances there
-    (an inverted pendulum on the ankle); before the balance-aware cost terms it fell back."""
-    _check_task2("planar_leg_free", "unreachable-up", 4.0)
+    (an inverted pendulum on the ankle); before the balance-aware cost terms it fell back.
+    Three seeds: with the reference governor on (its target keeps the knee off its stop),
+    seeds 1 and 2 fell, which seed 0 alone did not show; the governor is off by default on
+    this leg."""
+    _check_task2("planar_leg_free", "unreachable-up", 4.0, seed=seed)
 
 
 def test_task2_goal_far_ahead_rail_leg():
@@ -126,7 +133,7 @@ def test_task2_goal_far_ahead_rail_leg():
 #: (with 1000, the 1 cm ZMP margin term outweighed it and the CoM rolled past its line);
 #: the reference's 0.03 m/s keeps the approach slow (at 0.05 the CoP touched the toe in all three
 #: seeds); the 50 ms horizon sees the braking.
-FREE_FAR = dict(horizon=10, weights=CostWeights(capture=5000.0, ref_speed=0.03))
+FREE_FAR = dict(horizon=10, weights=CostWeights(capture=5000.0, ref_speed=0.03), governor=True)
 
 
 def test_task2_goal_far_ahead_free_leg():
