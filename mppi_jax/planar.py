@@ -6,7 +6,7 @@ contact site is turned, relative to its parent, about y only. Both shipped legs 
 trees, as is any planar walker built the same way (more links, more legs, more contact sites).
 For such a model the quantities of Eq 3 have short closed forms in a handful of scalars per
 body, (x, z, angle), instead of MJX's general spatial algebra over 6-vectors and 3x3
-rotations, whose gathers and scatters over the body tree XLA cannot fuse:
+rotations, whose gathers and scatters over the body tree XLA fuses poorly:
 
 - a point ``r`` carried by body ``b`` has the Jacobian column ``(a_x, a_z)`` for a slide of
   world axis ``a``, and ``s (r_z - p_z, -(r_x - p_x))`` for a hinge of sign ``s`` (axis
