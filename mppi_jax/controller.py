@@ -523,7 +523,7 @@ def make_controller(robot: Robot, config: ControllerConfig | None = None) -> Con
             last_q=q,
             last_qd=jnp.zeros(robot.nv, robot.dtype),
             ref_angles=proj.angles0(q) if proj is not None else jnp.zeros(2, robot.dtype),
-            ref_point=_base_coords(base, q, q[: robot.nv] * 0)[0],
+            ref_point=_base_coords(base, q, jnp.zeros(robot.nv, q.dtype))[0],
         )
         if mcfg.sample_mesh is not None:
             # Placed as the step returns it (replicated over the mesh), so that the second

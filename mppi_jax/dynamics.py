@@ -431,10 +431,7 @@ def _com_and_frames(robot: Robot, q: jax.Array):
 
 @jax.jit
 def _contact_frame(robot: Robot, q):
-    if _planar_path(robot):
-        return planar.frames(robot, q)
-    d = _position_data(robot, q)
-    return tuple((d.site_xpos[s], d.site_xmat[s]) for s in robot.contact_sites)
+    return _com_and_frames(robot, q)[1]
 
 
 def contact_frame(robot: Robot, q: jax.Array) -> tuple[tuple[jax.Array, jax.Array], ...]:

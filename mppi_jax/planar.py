@@ -40,7 +40,6 @@ __all__ = [
     "describe",
     "why_not_planar",
     "terms_and_frames",
-    "frames",
     "com_and_frames",
 ]
 
@@ -262,25 +261,41 @@ class _Kin:
         w = sum((c[2] * qd[i] for i, c in cols.items() if c[2] != 0.0), self.zero)
         return vx, vz, w
 
-    def bias_accel(self, r, chain, qd):
-        """``Jdot qd`` (x, z) of the point ``r`` moved by ``chain``: its acceleration at qdd = 0."""
-        vr = self.velocity(self.columns(r, chain), qd)
+    def joint_rates(self, qd):
+        """Per joint at ``qd``: a hinge's anchor velocity, a slide's frame angular velocity.
+
+        A hinge gets ``(vx, vz, w)`` of its anchor; a slide the angular velocity of the frame
+        it is mounted on (its axis turns with it).
+        """
+        rates = {}
+        for j, jt in enumerate(self.tree.joints):
+            if jt.kind == "hinge":
+                rates[j] = self.velocity(self.columns(self.anchor[j], self.before[j]), qd)
+            else:
+                rates[j] = self.velocity(self.columns((0.0, 0.0, 0.0), self.before[j]), qd)[2]
+        return rates
+
+    def motion(self, r, chain, qd, rates):
+        """Jacobian columns, velocity and ``Jdot qd`` of the world point ``r`` moved by ``chain``.
+
+        Returns ``(cols, (vx, vz, w), (ax, az))``, the last the acceleration at ``qdd = 0``;
+        ``rates`` from :meth:`joint_rates` at the same ``qd``.
+        """
+        cols = self.columns(r, chain)
+        vr = self.velocity(cols, qd)
         ax = az = self.zero
         for j in chain:
             jt = self.tree.joints[j]
             qdj = qd[jt.dof]
             if jt.kind == "hinge":
-                p, sg = self.anchor[j], jt.axis[0]
-                vp = self.velocity(self.columns(p, self.before[j]), qd)
+                sg, vp = jt.axis[0], rates[j]
                 ax = ax + sg * (vr[1] - vp[1]) * qdj
                 az = az - sg * (vr[0] - vp[0]) * qdj
             else:
-                # The slide's axis turns with the frame it is mounted on.
-                w = self.velocity(self.columns((0.0, 0.0, 0.0), self.before[j]), qd)[2]
-                a = self.axis[j]
+                w, a = rates[j], self.axis[j]
                 ax = ax + w * a[1] * qdj
                 az = az - w * a[0] * qdj
-        return ax, az
+        return cols, vr, (ax, az)
 
 
 def _dense(cols, nv, zero):
@@ -305,11 +320,6 @@ def _tree(robot) -> PlanarTree:
         why = "; ".join(why_not_planar(robot.mj_model, robot.contact_sites))
         raise ValueError(f"{robot.name} is not a planar tree ({why}): use the MJX path.")
     return tree
-
-
-def frames(robot, q):
-    """World position ``(3,)`` and rotation ``(3, 3)`` of each contact site at ``q``."""
-    return com_and_frames(robot, q)[1]
 
 
 def com_and_frames(robot, q):
@@ -337,6 +347,7 @@ def terms_and_frames(robot, q, qd):
     tree = _tree(robot)
     nv, dtype = robot.nv, q.dtype
     kin = _Kin(tree, q, nv)
+    rates = kin.joint_rates(qd)
     zero = kin.zero
     gx, _, gz = tree.gravity
     M = [[zero] * nv for _ in range(nv)]
@@ -348,10 +359,8 @@ def terms_and_frames(robot, q, qd):
         if b == 0 or body.mass == 0.0 and body.iyy == 0.0:
             continue
         r, _ = kin.point(b, body.ipos)
-        chain = kin.frames[b][2]
-        cols = kin.columns(r, chain)
+        cols, v, (ax, az) = kin.motion(r, kin.frames[b][2], qd, rates)
         dofs = sorted(cols)
-        ax, az = kin.bias_accel(r, chain, qd)
         fx, fz = body.mass * (ax - gx), body.mass * (az - gz)
         for i in dofs:
             ci = cols[i]
@@ -365,7 +374,6 @@ def terms_and_frames(robot, q, qd):
                     term = term + body.iyy * ci[2] * ck[2]
                 M[i][k] = M[i][k] + term
         mass_total += body.mass
-        v = kin.velocity(cols, qd)
         for k in range(3):
             com[k] = com[k] + body.mass * r[k]
         com_vel[0] = com_vel[0] + body.mass * v[0]
@@ -386,11 +394,10 @@ def terms_and_frames(robot, q, qd):
     J_rows, Jd_rows, site_frames = [], [], []
     for (b, local, angle), sel in zip(tree.sites, robot.contact_rows):
         r, a = kin.point(b, local)
-        chain = kin.frames[b][2]
-        J3 = _dense(kin.columns(r, chain), nv, zero)  # vx, vz, w
+        cols, _, (bx, bz) = kin.motion(r, kin.frames[b][2], qd, rates)
+        J3 = _dense(cols, nv, zero)  # vx, vz, w
         zrow = jnp.zeros((nv,), dtype)
         J6 = jnp.stack([J3[0], zrow, J3[1], zrow, J3[2], zrow])
-        bx, bz = kin.bias_accel(r, chain, qd)
         Jd6 = jnp.stack([bx, zero, bz, zero, zero, zero]).astype(dtype)
         J_rows.append(J6[np.asarray(sel)])
         Jd_rows.append(Jd6[np.asarray(sel)])
