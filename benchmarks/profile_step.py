@@ -141,6 +141,22 @@ def _profile(a, v: str) -> dict:
         out, state[0] = ctrl.step(params, state[0], q_dev, qd_dev)
         out.tau_star.block_until_ready()
 
+    def in_host_out_block():
+        out, state[0] = ctrl.step(params, state[0], q_np, qd_np)
+        out.tau_star.block_until_ready()
+
+    def in_device_out_host():
+        out, state[0] = ctrl.step(params, state[0], q_dev, qd_dev)
+        return np.asarray(out.tau_star)
+
+    @jax.jit
+    def trivial(q, qd):
+        return q + qd
+
+    def floor():
+        # The same transfers around a program that does nothing: the floor of a tick.
+        return np.asarray(trivial(q_np, qd_np))
+
     t0 = time.perf_counter()
     host_tick()
     compile_s = time.perf_counter() - t0
@@ -155,6 +171,10 @@ def _profile(a, v: str) -> dict:
         "compile_s": compile_s,
         "host_tick_ms": _median_ms(host_tick, a.ticks),
         "device_tick_ms": _median_ms(device_tick, a.ticks),
+        "in_host_out_block_ms": _median_ms(in_host_out_block, a.ticks),
+        "in_device_out_host_ms": _median_ms(in_device_out_host, a.ticks),
+        "host_tick_again_ms": _median_ms(host_tick, a.ticks),
+        "transfer_floor_ms": (floor(), _median_ms(floor, a.ticks))[1],
     }
     row.update(_trace(device_tick, a.trace_ticks))
     return row

@@ -186,7 +186,9 @@ def make_projector(robot, base) -> Projector:
             return jnp.where(f[best] < merit(th), trials[best], th)
 
         th = jnp.clip(jnp.asarray(angles, dtype), lo, hi)
-        th = jax.lax.fori_loop(0, iters, gn, th)
+        # Unrolled (``iters`` is small and static): a loop on a GPU reads its predicate back
+        # to the host every iteration, which stalls the launch queue.
+        th = jax.lax.fori_loop(0, iters, gn, th, unroll=True)
         ok = jnp.all(jnp.isfinite(th))
         th = jnp.where(ok, th, jnp.clip(angles0(q), lo, hi))
         p, _, _ = pose(th, foot_xz)
