@@ -206,6 +206,25 @@ class EpisodeConfig:
         return (self.model, self.samples, self.horizon, self.duration, self.weighting, self.zmp)
 
 
+#: The keys a configuration dict may have (:func:`configs_from_dicts`).
+CONFIG_KEYS = (
+    "model",
+    "samples",
+    "horizon",
+    "sigma",
+    "temperature",
+    "kp",
+    "kd",
+    "weights",
+    "task",
+    "goal",
+    "seed",
+    "duration",
+    "weighting",
+    "zmp",
+)
+
+
 @functools.lru_cache(maxsize=8)
 def _robot_and_base(model: str):
     from mppi_jax.controller import planar_base
@@ -445,22 +464,7 @@ def configs_from_dicts(items: Sequence[dict]) -> list[EpisodeConfig]:
             "the list of configurations is empty: give at least one, e.g. "
             '[{"samples": 32, "task": "reach"}].'
         )
-    known = {
-        "model",
-        "samples",
-        "horizon",
-        "sigma",
-        "temperature",
-        "kp",
-        "kd",
-        "weights",
-        "task",
-        "goal",
-        "seed",
-        "duration",
-        "weighting",
-        "zmp",
-    }
+    known = set(CONFIG_KEYS)
     out = []
     for i, d in enumerate(items):
         if not isinstance(d, dict):
@@ -1242,19 +1246,8 @@ def run_sweep(
 # Report: pictures and summary
 # --------------------------------------------------------------------------------------
 
-_HYPER = (
-    "model",
-    "samples",
-    "horizon",
-    "sigma",
-    "temperature",
-    "kp",
-    "kd",
-    "weights",
-    "duration",
-    "weighting",
-    "zmp",
-)
+#: The keys that tell configurations apart in the report (all but the task, goal and seed).
+_HYPER = tuple(k for k in CONFIG_KEYS if k not in ("task", "goal", "seed"))
 
 
 def cheapest(rows: Sequence[dict]) -> dict | None:
