@@ -9,6 +9,8 @@ shared machine hits them alike:
 
 - ``ours``: :func:`mppi_jax.make_controller`'s jitted step (Eq 3 rollouts, fast path: the
   closed-form planar-tree terms of :mod:`mppi_jax.planar`, unrolled small Cholesky solves).
+- ``ours_noloop``: ours with no loop in the program (``scan_unroll=T``,
+  ``stop_path="always"``): on a GPU each loop iteration costs a read-back of its predicate.
 - ``ours_mjx``: the same with the rigid-body terms from MJX (its analytic ``Jcdot qd``): the
   fast path of a model that is not a planar tree.
 - ``straightforward``: the same controller through the straightforward MJX path: ``Jcdot qd``
@@ -47,11 +49,12 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-IMPLS = ("ours", "ours_mjx", "straightforward", "mujoco_rollout")
+IMPLS = ("ours", "ours_noloop", "ours_mjx", "straightforward", "mujoco_rollout")
 
 #: The dynamics flags each JAX implementation is traced under.
 _FLAGS = {
     "ours": {},
+    "ours_noloop": {},
     "ours_mjx": {"TERMS_METHOD": "mjx"},
     "straightforward": {"TERMS_METHOD": "mjx", "LINALG": "lapack", "JCDOT_METHOD": "jvp"},
 }
@@ -121,9 +124,13 @@ def _jax_impl(model: str, N: int, T: int, impl: str, unroll: int = 1, devices=1)
     from mppi_jax import dynamics
 
     robot = mj.load_robot(model)  # a fresh instance: its own compiled programs
-    ctrl = mj.make_controller(
-        robot, mj.ControllerConfig(num_samples=N, horizon=T, scan_unroll=unroll)
-    )
+    if impl == "ours_noloop":
+        # No loop left in the program: the horizon unrolled and the held-joint path taken
+        # always (no lax.cond). On a GPU every loop iteration reads its predicate back.
+        cfg = mj.ControllerConfig(num_samples=N, horizon=T, scan_unroll=T, stop_path="always")
+    else:
+        cfg = mj.ControllerConfig(num_samples=N, horizon=T, scan_unroll=unroll)
+    ctrl = mj.make_controller(robot, cfg)
     base = ctrl.base
     goal = np.array(
         [robot.q0[base.x] + base.origin[0] + 0.03, robot.q0[base.z] + base.origin[1] - 0.03]
