@@ -93,7 +93,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     r.add_argument("--duration", type=_positive(float), default=3.0, help="seconds [3]")
     r.add_argument("--samples", type=_positive(int), default=100, help="MPPI samples N [100]")
-    r.add_argument("--horizon", type=_positive(int), default=5, help="MPPI horizon T [5]")
+    r.add_argument(
+        "--horizon",
+        type=_positive(int),
+        default=None,
+        help="MPPI horizon T (default: the model's, 5 on the rail, 7 on a free-pitch base)",
+    )
     r.add_argument(
         "--sigma",
         type=_positive(float),
@@ -279,7 +284,7 @@ def _weight_values(s: str):
 def build_controller(
     model: str,
     samples: int,
-    horizon: int,
+    horizon: int | None = None,
     weighting: str = "trajectory",
     zmp: str = "smooth",
     stop_path: str = "branch",
@@ -290,7 +295,8 @@ def build_controller(
     Args:
       model: shipped model name.
       samples: MPPI samples ``N``.
-      horizon: MPPI horizon ``T``.
+      horizon: MPPI horizon ``T`` (``None``: the model's default,
+        :func:`mppi_jax.controller.default_horizon`).
       weighting: MPPI weighting (see :class:`mppi_jax.controller.ControllerConfig`).
       zmp: ZMP penalty variant.
       stop_path: ``ControllerConfig.stop_path`` (``"always"`` for controllers vmapped over
@@ -393,6 +399,7 @@ def _run(args, parser) -> int:
     if args.temperature is not None:
         kw["temperature"] = args.temperature
     if args.weight:
+        from mppi_jax.controller import default_weights
         from mppi_jax.cost import CostWeights
 
         w = {}
@@ -402,7 +409,7 @@ def _run(args, parser) -> int:
             if len(vals) != 1:
                 parser.error(f"--weight {name}: one value (run), got {vals}")
             w[name] = vals[0]
-        kw["weights"] = CostWeights(**w)
+        kw["weights"] = default_weights(robot)._replace(**w)  # the model's, overridden
     try:
         params = controller.make_params(goal=goal, **kw)
     except ValueError as e:
@@ -410,7 +417,8 @@ def _run(args, parser) -> int:
 
     print(
         f"mppi-leg: {args.model}, task {args.task}, goal ({goal[0]:.3f}, {goal[1]:.3f}) m, "
-        f"{args.duration:g} s on the {args.plant} plant, N={args.samples} T={args.horizon}",
+        f"{args.duration:g} s on the {args.plant} plant, N={args.samples} "
+        f"T={controller.config.horizon}",
         flush=True,
     )
     key = jax.random.key(args.seed)
@@ -442,7 +450,7 @@ def _run(args, parser) -> int:
         "plant": args.plant,
         "duration": args.duration,
         "samples": args.samples,
-        "horizon": args.horizon,
+        "horizon": controller.config.horizon,
         "sigma": [float(f"{v:.6g}") for v in np.asarray(params.sigma)],
         "temperature": float(f"{float(params.temperature):.6g}"),
         "weights": {name: vals[0] for name, vals in args.weight},

@@ -66,6 +66,8 @@ __all__ = [
     "make_controller",
     "planar_base",
     "default_sigma",
+    "default_horizon",
+    "default_weights",
 ]
 
 
@@ -124,7 +126,9 @@ class ControllerConfig:
 
     Attributes:
       num_samples: MPPI samples ``N`` (seed: 100).
-      horizon: MPPI horizon ``T`` in control steps (seed: 5).
+      horizon: MPPI horizon ``T`` in control steps (``None``, the default:
+        :func:`default_horizon`, the seed's 5 where the base pitch is held, 7 on a free-pitch
+        base).
       dt: control period and model step [s] (seed: 0.005).
       weighting: ``"trajectory"`` (default: one weight per sample from its whole cost, which
         ranks samples by where they end up; the terminal term needs it) or ``"per_step"``
@@ -158,14 +162,17 @@ class ControllerConfig:
         rail leg), off on a free-pitch base. There its target keeps the knee
         ``limit_margin`` off its stop, where the free-pitch leg standing straight under a
         goal above it lost its balance (seeds 1 and 2 fell; without the governor its
-        capture-point terms hold it, pressing the knee on its stop); the goal far ahead
-        needs it there, with a longer horizon (see README).
+        capture-point terms hold it, pressing the knee on its stop). Even with its target on
+        the stop (``limit_margin`` 0) the goal above sagged off the stop and fell in some
+        seeds (nothing presses the knee into it once the target is reached); the free leg's
+        defaults (:func:`default_horizon`, :func:`default_weights`) reach the goal far ahead
+        without it.
       governor_iters: Gauss-Newton iterations of the projection per tick (warm-started from
         the last tick's, so a few suffice; a new goal is followed within a few ticks).
     """
 
     num_samples: int = 100
-    horizon: int = 5
+    horizon: int | None = None
     dt: float = 0.005
     weighting: str = "trajectory"
     zmp_penalty: str = "smooth"
@@ -201,10 +208,10 @@ class ControllerConfig:
         self.mppi(3)  # validates N, T and weighting
 
     def mppi(self, nu: int) -> mppi.MPPIConfig:
-        """The MPPI configuration for ``nu`` controls."""
+        """The MPPI configuration for ``nu`` controls (an unset horizon validated as 5)."""
         return mppi.MPPIConfig(
             num_samples=self.num_samples,
-            horizon=self.horizon,
+            horizon=self.horizon if self.horizon is not None else 5,
             nu=nu,
             weighting=self.weighting,
             temperature_scale="relative",
@@ -337,12 +344,15 @@ def make_controller(robot: Robot, config: ControllerConfig | None = None) -> Con
 
     Args:
       robot: the robot (a planar base; see :func:`planar_base`).
-      config: static configuration; defaults to the seed's N=100, T=5, dt=0.005.
+      config: static configuration; defaults to the seed's N=100, dt=0.005 and the model's
+        :func:`default_horizon`.
 
     Returns:
       A :class:`Controller`.
     """
     config = config or ControllerConfig()
+    if config.horizon is None:
+        config = dataclasses.replace(config, horizon=default_horizon(robot))
     base = planar_base(robot)
     mcfg = config.mppi(robot.nu)
     dt = config.dt
@@ -371,6 +381,8 @@ def make_controller(robot: Robot, config: ControllerConfig | None = None) -> Con
             heel, toe = robot.sole
             ends = p0[0] + R0[0, 0] * jnp.stack([heel + w.capture_margin, toe - w.capture_margin])
             v_lo, v_hi = C.capture_velocity_bounds(out.com, jnp.min(ends), jnp.max(ends), p0[2])
+            v_lo = jnp.maximum(v_lo, -w.max_speed_x)
+            v_hi = jnp.minimum(v_hi, w.max_speed_x)
             v_star = C.goal_velocity(p, params.goal, w.approach_gain, w.max_speed, v_lo, v_hi)
             a_com = (R0 @ cq.force)[0] / total_mass
             accel = w.accel * C.accel_error(
@@ -552,6 +564,49 @@ SIGMA = 0.05
 SIGMA_FREE_BASE_JOINT = 0.015
 
 
+#: The default horizon [steps] where the base pitch is held (the seed's).
+HORIZON = 5
+#: The default horizon [steps] on a free-pitch base: 35 ms. The free leg balances on its
+#: foot, and braking its CoM before the sole's edge (goal far ahead) takes longer than 25 ms
+#: to pay off in the cost: at T = 5 (with :func:`default_weights`' capture and speed, the
+#: 0.05 rad limit margin) it ran past the point at 3.5 s and lost contact at 4.2 s (seed 0).
+#: Longer is not better: at T = 10 the goal above stood on its knee stop but drifted back
+#: along x (17 mm from the closest point at 4 s, seed 0); T = 8 kept it within 9.5 mm (seed
+#: 0 only), T = 7 within 6.4 mm over seeds 0 to 2 (tests/test_tasks.py).
+HORIZON_FREE_BASE = 7
+
+
+def default_horizon(robot: Robot) -> int:
+    """The default MPPI horizon: :data:`HORIZON`, or :data:`HORIZON_FREE_BASE` on a free base."""
+    return HORIZON_FREE_BASE if planar_base(robot).pitch >= 0 else HORIZON
+
+
+def default_weights(robot: Robot) -> C.CostWeights:
+    """The default cost weights: :class:`mppi_jax.cost.CostWeights`, changed on a free base.
+
+    On a free-pitch base:
+
+      - ``capture`` 5000 (5x): near the sole's edge braking needs the CoP within the ZMP
+        term's 1 cm margin of the toe; with 1000 that cost outweighed what braking buys on
+        the capture point over the horizon, and the CoM rolled past its line (goal far ahead;
+        inferred, see the README);
+      - ``max_speed_x`` 0.03 m/s: the goal-seeking velocity's horizontal part capped (with the
+        capture bounds), so the CoM comes to its line slowly enough to be braked there; the
+        goal above (vertical) keeps the full ``max_speed``;
+      - ``limit_margin`` 0: a joint may rest on its stop without cost. The goal above and far
+        ahead settle with the knee on its stop; with the 0.05 rad margin (T = 10, goal above,
+        seed 0) the knee hovered at the margin's line, near-straight and not pressed on its
+        stop, and the leg folded (untried at T = 7).
+
+    The governor's joint margin is ``limit_margin`` too, but the governor is off on a free
+    base by default.
+    """
+    w = C.CostWeights()
+    if planar_base(robot).pitch >= 0:
+        w = w._replace(capture=5000.0, max_speed_x=0.03, limit_margin=0.0)
+    return w
+
+
 def default_sigma(robot: Robot) -> np.ndarray:
     """The default ``sigma`` ``(nu,)``.
 
@@ -588,7 +643,7 @@ def make_params(
       temperature: MPPI lambda, > 0.
       kp: Eq 4 proportional gains, scalar or ``(nu,)``, >= 0 [N m/rad].
       kd: Eq 4 damping gains, scalar or ``(nu,)``, >= 0 [N m s/rad].
-      weights: cost weights (defaults: :class:`mppi_jax.cost.CostWeights`).
+      weights: cost weights (default: :func:`default_weights`, the model's).
 
     Raises:
       ValueError: naming the bad value (wrong goal shape, non-finite or out-of-range values).
@@ -614,7 +669,7 @@ def make_params(
             rel = ">" if strict else ">="
             raise ValueError(f"{name}={v!r} must be finite and {rel} {low}.")
         vals[name] = a
-    w = weights or C.CostWeights()
+    w = weights or default_weights(robot)
     return ControllerParams(
         goal=jnp.asarray(goal_a, dt),
         sigma=jnp.broadcast_to(jnp.asarray(vals["sigma"], dt), (robot.nu,)),

@@ -83,6 +83,10 @@ class CostWeights(NamedTuple):
         governor's joint margin).
       approach_gain: gain of the goal-seeking base velocity ``-k (p - goal)`` [1/s].
       max_speed: cap of the norm of the goal-seeking base velocity [m/s].
+      max_speed_x: cap of its horizontal component on a free-pitch base [m/s], applied with
+        the capture-point bounds (the component along the ground is what carries the CoM
+        towards the sole's edge, where it must be braked; vertical motion barely moves it).
+        ``inf`` here; :func:`mppi_jax.controller.default_weights` sets it on a free base.
     """
 
     goal: jax.Array = 1.0e4
@@ -112,6 +116,7 @@ class CostWeights(NamedTuple):
     limit_margin: jax.Array = 0.05
     approach_gain: jax.Array = 4.0
     max_speed: jax.Array = 0.15
+    max_speed_x: jax.Array = jnp.inf
 
 
 def goal_error(p: jax.Array, goal: jax.Array, delta=jnp.inf) -> jax.Array:

@@ -4,8 +4,12 @@ Task 1 (reachable goal, 3 cm forward and 3 cm down from the stance, inside the l
 on both models: the base error falls below 5 mm within 3 s of simulated time and stays there;
 at every tick the foot's normal force is positive, the ZMP (the plant's measured centre of
 pressure) is inside the sole, and the foot slips less than 1 mm in total. Seed parameters
-N=100, T=5, dt=0.005 on both models; sigma=0.05 of each torque limit, except the free-pitch
-leg's hip at 0.015 (controller.default_sigma).
+N=100, dt=0.005 on both models; T=5 on the rail leg, 7 on the free-pitch leg
+(controller.default_horizon); sigma=0.05 of each torque limit, except the free-pitch leg's hip
+at 0.015 (controller.default_sigma). Every run here uses the model's defaults
+(controller.default_weights: on the free-pitch leg capture weight 5000, horizontal goal speed
+0.03 m/s, no joint-limit margin). Free-pitch leg, seeds 0/1/2 (the fixture runs seed 0): 1.75/1.80/
+1.66 mm from the goal at 3 s, below 5 mm from 1.16/1.07/1.10 s.
 
 Task 2 (unreachable goal above the fully stretched leg, (stance x, 0.85)), on both models:
 contact kept at every tick as above (fz > 0, slip < 1 mm, plant ZMP inside the sole), nothing
@@ -15,7 +19,10 @@ controller by mppi_jax.reach.closest_reachable: a search over statically balance
 the foot planted, from MuJoCo C quantities only (tests/test_reach.py), with the support
 region shrunk by contact.SUPPORT_MARGIN (2 cm; the same margin the controller's capture-point
 terms keep). Above the leg the margin does not move the point, (0, 0.7465): the knee on its
-stop, the CoM 5 cm inside the heel.
+stop, the CoM 5 cm inside the heel. Free-pitch leg, seeds 0/1/2: 5.6/6.4/5.1 mm from it at 4 s
+(the largest over the last second), within 1 mm of it at about 2 s and then drifting slowly
+back (x); in seed 1 the plant's CoP touched the sole's edge (0.006 mm past it, inside the
+summary's 0.1 mm tolerance).
 
 Task 2, goal far ahead ((stance x + 0.6, 0.6)), rail leg: the same criteria; the closest
 point is (0.513, 0.521), the leg stretched towards the goal with the knee on its stop (the
@@ -28,12 +35,12 @@ above half its start height), since the base rightly goes 14 cm down on the way.
 
 Task 2, goal far ahead, free-pitch leg: the same criteria; the closest point with the 2 cm
 margin is (0.1492, 0.7300) (the knee on its stop, the CoM 2 cm inside the toe). With the
-defaults it falls over its toe; it passes with the settings of FREE_FAR (a 10-step horizon,
-the capture-point weight 5x and the governor's reference moving at 0.03 m/s; see the README
-for why each): 0.6 to 0.7 mm from the reference at 7 s over seeds 0 to 2 (at most 0.84 mm over
-the last second), at rest from about 5 s. The plant's CoP kept 10.7 and 8.5 mm inside the
-sole in seeds 0 and 2; in seed 1 it touched the toe for a few ticks at 4.0 s (the heel
-unloaded), inside the summary's 0.1 mm tolerance, so there the criteria hold with no margin.
+model's defaults (no governor; T = 7, capture weight 5000, horizontal goal speed 0.03 m/s,
+no joint-limit margin; see controller.default_weights for why each), seeds 0/1/2: 0.58/0.59/
+0.53 mm from it at 6 s (at most 0.63/0.66/0.66 mm over the last second), within 5 mm from
+about 3 s. The plant's CoP touched the toe in all three (0.003/0.003/0.011 mm past it, inside
+the summary's 0.1 mm tolerance), so there the criteria hold with no margin. (The earlier
+settings, governor on, T = 10, capture 5000, reference at 0.03 m/s, broke the goal above.)
 """
 
 import jax
@@ -43,13 +50,12 @@ from conftest import MODELS
 
 from mppi_jax import cli, sim
 from mppi_jax.contact import SUPPORT_MARGIN
-from mppi_jax.cost import CostWeights
 from mppi_jax.reach import closest_reachable
 
 
 @pytest.fixture(scope="module", params=MODELS)
 def reach(request):
-    robot, controller = cli.build_controller(request.param, 100, 5)
+    robot, controller = cli.build_controller(request.param, 100, None)
     goal = cli.task_goal("reach", sim.base_xz(controller.base, robot.q0))
     params = controller.make_params(goal=goal)
     log = sim.run_mujoco(controller, params, duration=3.0)
@@ -84,12 +90,12 @@ SLIP_TOL = 1e-3
 
 
 def _check_task2(
-    name, task, duration, fall_drop=0.05, horizon=5, weights=None, governor=None, seed=0
+    name, task, duration, fall_drop=0.05, horizon=None, weights=None, governor=None, seed=0
 ):
     """``fall_drop``: the base may go at most this far below its start height [m] (``None``:
     it must stay above half its start height, the sweep's "no fall"). ``horizon``,
-    ``weights`` (a :class:`mppi_jax.cost.CostWeights`; ``None``: the defaults) and
-    ``governor`` (``None``: the model's default) are the controller's; ``seed`` its PRNG's."""
+    ``weights`` (a :class:`mppi_jax.cost.CostWeights`) and ``governor`` are the controller's
+    (``None``: the model's defaults); ``seed`` its PRNG's."""
     robot, controller = cli.build_controller(name, 100, horizon, governor=governor)
     goal = cli.task_goal(task, sim.base_xz(controller.base, robot.q0))
     closest, _ = closest_reachable(robot, controller.base, goal, margin=SUPPORT_MARGIN)
@@ -128,15 +134,9 @@ def test_task2_goal_far_ahead_rail_leg():
     _check_task2("planar_leg", "unreachable-forward", 5.0, fall_drop=None)
 
 
-#: The free-pitch leg's far-ahead settings: MPPI horizon [steps] and cost weights. The
-#: capture-point weight 5000 (default 1000) makes braking worth its ZMP cost near the toe
-#: (with 1000, the 1 cm ZMP margin term outweighed it and the CoM rolled past its line);
-#: the reference's 0.03 m/s keeps the approach slow (at 0.05 the CoP touched the toe in all three
-#: seeds); the 50 ms horizon sees the braking.
-FREE_FAR = dict(horizon=10, weights=CostWeights(capture=5000.0, ref_speed=0.03), governor=True)
-
-
-def test_task2_goal_far_ahead_free_leg():
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_task2_goal_far_ahead_free_leg(seed):
     """The free-pitch leg leans out onto its knee stop, its CoM brought to rest 2 cm inside the
-    toe, and balances there (at rest from about 5 s; the last second is checked)."""
-    _check_task2("planar_leg_free", "unreachable-forward", 6.0, **FREE_FAR)
+    toe, and balances there (within 5 mm from about 3 s; the last second is checked), with
+    the model's defaults: the same controller as the goal above and Task 1."""
+    _check_task2("planar_leg_free", "unreachable-forward", 6.0, seed=seed)
