@@ -97,7 +97,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--horizon",
         type=_positive(int),
         default=None,
-        help="MPPI horizon T (default: the model's, 5 on the rail, 7 on a free-pitch base)",
+        help="MPPI horizon T (default: the model's, 5 on the rail, 6 on a free-pitch base)",
     )
     r.add_argument(
         "--sigma",

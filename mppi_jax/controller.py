@@ -127,7 +127,7 @@ class ControllerConfig:
     Attributes:
       num_samples: MPPI samples ``N`` (seed: 100).
       horizon: MPPI horizon ``T`` in control steps (``None``, the default:
-        :func:`default_horizon`, the seed's 5 where the base pitch is held, 7 on a free-pitch
+        :func:`default_horizon`, the seed's 5 where the base pitch is held, 6 on a free-pitch
         base).
       dt: control period and model step [s] (seed: 0.005).
       weighting: ``"trajectory"`` (default: one weight per sample from its whole cost, which
@@ -566,14 +566,18 @@ SIGMA_FREE_BASE_JOINT = 0.015
 
 #: The default horizon [steps] where the base pitch is held (the seed's).
 HORIZON = 5
-#: The default horizon [steps] on a free-pitch base: 35 ms. The free leg balances on its
+#: The default horizon [steps] on a free-pitch base: 30 ms. The free leg balances on its
 #: foot, and braking its CoM before the sole's edge (goal far ahead) takes longer than 25 ms
-#: to pay off in the cost: at T = 5 (with :func:`default_weights`' capture and speed, the
-#: 0.05 rad limit margin) it ran past the point at 3.5 s and lost contact at 4.2 s (seed 0).
-#: Longer is not better: at T = 10 the goal above stood on its knee stop but drifted back
-#: along x (17 mm from the closest point at 4 s, seed 0); T = 8 kept it within 9.5 mm (seed
-#: 0 only), T = 7 within 6.4 mm over seeds 0 to 2 (tests/test_tasks.py).
-HORIZON_FREE_BASE = 7
+#: to pay off in the cost: at T = 5 (with :func:`default_weights`' capture, the 0.05 rad
+#: limit margin and a horizontal goal speed of 0.03, 0.02 or 0.015 m/s) it ran past the
+#: point and lost contact (at 4.2, 5.1 and 6.2 s, seed 0). Longer is not better on the goal
+#: above, where the leg stands on its knee stop and its x is held only weakly: it drifted
+#: away (back along x in seed 0) at T = 7 (from the closest point 0.2 mm at 2 s, 8.8 mm at
+#: 6 s and 15 mm at 8 s in seed 0; 46 and 27 mm at 8 s in seeds 1 and 2), T = 8 (9.5 mm at
+#: 4 s, seed 0) and T = 10 (17 mm at 4 s, seed 0). At T = 6 it levels off at 4 to 7 mm
+#: (seeds 0 to 2, 4 to 12 s), and the goal far ahead settles within 1.5 mm
+#: (tests/test_tasks.py's docstring).
+HORIZON_FREE_BASE = 6
 
 
 def default_horizon(robot: Robot) -> int:
@@ -592,18 +596,20 @@ def default_weights(robot: Robot) -> C.CostWeights:
         inferred, see the README);
       - ``max_speed_x`` 0.03 m/s: the goal-seeking velocity's horizontal part capped (with the
         capture bounds), so the CoM comes to its line slowly enough to be braked there; the
-        goal above (vertical) keeps the full ``max_speed``;
-      - ``limit_margin`` 0: a joint may rest on its stop without cost. The goal above and far
-        ahead settle with the knee on its stop; with the 0.05 rad margin (T = 10, goal above,
-        seed 0) the knee hovered at the margin's line, near-straight and not pressed on its
-        stop, and the leg folded (untried at T = 7).
+        goal above (vertical) keeps the full ``max_speed``.
+
+    ``limit_margin`` stays at its 0.05 rad: at T = 6 the margin made no difference that
+    showed (goal above and far ahead within 0.01 mm of the runs with none, seed 0); at T = 10
+    with it the knee hovered at the margin's line on the goal above, near-straight and not
+    pressed on its stop, and the leg folded, and at T = 7 the goal above drifted back with it
+    as without it (13.5 mm at 8 s, seed 0).
 
     The governor's joint margin is ``limit_margin`` too, but the governor is off on a free
     base by default.
     """
     w = C.CostWeights()
     if planar_base(robot).pitch >= 0:
-        w = w._replace(capture=5000.0, max_speed_x=0.03, limit_margin=0.0)
+        w = w._replace(capture=5000.0, max_speed_x=0.03)
     return w
 
 

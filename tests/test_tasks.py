@@ -4,12 +4,12 @@ Task 1 (reachable goal, 3 cm forward and 3 cm down from the stance, inside the l
 on both models: the base error falls below 5 mm within 3 s of simulated time and stays there;
 at every tick the foot's normal force is positive, the ZMP (the plant's measured centre of
 pressure) is inside the sole, and the foot slips less than 1 mm in total. Seed parameters
-N=100, dt=0.005 on both models; T=5 on the rail leg, 7 on the free-pitch leg
+N=100, dt=0.005 on both models; T=5 on the rail leg, 6 on the free-pitch leg
 (controller.default_horizon); sigma=0.05 of each torque limit, except the free-pitch leg's hip
 at 0.015 (controller.default_sigma). Every run here uses the model's defaults
-(controller.default_weights: on the free-pitch leg capture weight 5000, horizontal goal speed
-0.03 m/s, no joint-limit margin). Free-pitch leg, seeds 0/1/2 (the fixture runs seed 0): 1.75/1.80/
-1.66 mm from the goal at 3 s, below 5 mm from 1.16/1.07/1.10 s.
+(controller.default_weights: on the free-pitch leg capture weight 5000 and horizontal goal
+speed 0.03 m/s). Free-pitch leg, seeds 0/1/2 (the fixture runs seed 0): 2.00/3.63/2.57 mm
+from the goal at 3 s, below 5 mm from 1.20/1.03/1.14 s.
 
 Task 2 (unreachable goal above the fully stretched leg, (stance x, 0.85)), on both models:
 contact kept at every tick as above (fz > 0, slip < 1 mm, plant ZMP inside the sole), nothing
@@ -19,9 +19,12 @@ controller by mppi_jax.reach.closest_reachable: a search over statically balance
 the foot planted, from MuJoCo C quantities only (tests/test_reach.py), with the support
 region shrunk by contact.SUPPORT_MARGIN (2 cm; the same margin the controller's capture-point
 terms keep). Above the leg the margin does not move the point, (0, 0.7465): the knee on its
-stop, the CoM 5 cm inside the heel. Free-pitch leg, seeds 0/1/2: 5.6/6.4/5.1 mm from it at 4 s
-(the largest over the last second), within 1 mm of it at about 2 s and then drifting slowly
-back (x); in seed 1 the plant's CoP touched the sole's edge (0.006 mm past it, inside the
+stop, the CoM 5 cm inside the heel. Free-pitch leg (checked over 6 s, since with a longer
+horizon it reached the point at about 2 s and then drifted away after the 4 s the rail leg's
+test runs), seeds 0/1/2: 5.95/7.13/4.71 mm from it at 6 s (at most 6.47/7.13/5.54 mm over
+the last second), within 1 mm of it at about 2 s and then back off it to a level of 4 to 7 mm
+from about 4 s (not trending away: 5.5/4.5/4.8 mm at 8 s, 4.5/5.3/4.6 mm at 12 s in longer
+runs); in seed 2 the plant's CoP touched the sole's edge (0.007 mm past it, inside the
 summary's 0.1 mm tolerance).
 
 Task 2, goal far ahead ((stance x + 0.6, 0.6)), rail leg: the same criteria; the closest
@@ -35,11 +38,12 @@ above half its start height), since the base rightly goes 14 cm down on the way.
 
 Task 2, goal far ahead, free-pitch leg: the same criteria; the closest point with the 2 cm
 margin is (0.1492, 0.7300) (the knee on its stop, the CoM 2 cm inside the toe). With the
-model's defaults (no governor; T = 7, capture weight 5000, horizontal goal speed 0.03 m/s,
-no joint-limit margin; see controller.default_weights for why each), seeds 0/1/2: 0.58/0.59/
-0.53 mm from it at 6 s (at most 0.63/0.66/0.66 mm over the last second), within 5 mm from
-about 3 s. The plant's CoP touched the toe in all three (0.003/0.003/0.011 mm past it, inside
-the summary's 0.1 mm tolerance), so there the criteria hold with no margin. (The earlier
+model's defaults (no governor; T = 6, capture weight 5000, horizontal goal speed 0.03 m/s;
+see controller.default_weights for why each), seeds 0/1/2: 1.09/0.96/1.10 mm from it at 6 s
+(at most 1.13/1.01/1.10 mm over the last second; over 10 s: 1.00/0.99/1.02 mm at 10 s, at
+most 1.43/1.36/1.17 mm over the last 2 s), within 5 mm from about 3 to 4 s. The plant's CoP
+touched the toe in all three (0.005/0.012/0.000 mm past it, inside the summary's 0.1 mm
+tolerance), so there the criteria hold with no margin. (The earlier
 settings, governor on, T = 10, capture 5000, reference at 0.03 m/s, broke the goal above.)
 """
 
@@ -124,7 +128,7 @@ def test_task2_goal_above_free_leg(seed):
     Three seeds: with the reference governor on (its target keeps the knee off its stop),
     seeds 1 and 2 fell, which seed 0 alone did not show; the governor is off by default on
     this leg."""
-    _check_task2("planar_leg_free", "unreachable-up", 4.0, seed=seed)
+    _check_task2("planar_leg_free", "unreachable-up", 6.0, seed=seed)
 
 
 def test_task2_goal_far_ahead_rail_leg():
