@@ -10,7 +10,7 @@ shared machine hits them alike:
 - ``ours``: :func:`mppi_jax.make_controller`'s jitted step (Eq 3 rollouts, fast path: the
   closed-form planar-tree terms of :mod:`mppi_jax.planar`, unrolled small Cholesky solves).
 - ``ours_noloop``: ours with no loop in the program (``scan_unroll=T``,
-  ``stop_path="always"``): on a GPU each loop iteration costs a read-back of its predicate.
+  ``stop_path="always"``): fewer, larger kernels (measured on an H100: no faster).
 - ``ours_mjx``: the same with the rigid-body terms from MJX (its analytic ``Jcdot qd``): the
   fast path of a model that is not a planar tree.
 - ``straightforward``: the same controller through the straightforward MJX path: ``Jcdot qd``
@@ -126,7 +126,7 @@ def _jax_impl(model: str, N: int, T: int, impl: str, unroll: int = 1, devices=1)
     robot = mj.load_robot(model)  # a fresh instance: its own compiled programs
     if impl == "ours_noloop":
         # No loop left in the program: the horizon unrolled and the held-joint path taken
-        # always (no lax.cond). On a GPU every loop iteration reads its predicate back.
+        # always (no lax.cond).
         cfg = mj.ControllerConfig(num_samples=N, horizon=T, scan_unroll=T, stop_path="always")
     else:
         cfg = mj.ControllerConfig(num_samples=N, horizon=T, scan_unroll=unroll)

@@ -165,7 +165,13 @@ def _add_sweep_parser(sub, models) -> None:
     )
     s.add_argument("--model", choices=sorted(models), default="planar_leg")
     s.add_argument("--samples", type=_positive(int), nargs="+", default=[100], help="N values")
-    s.add_argument("--horizon", type=_positive(int), nargs="+", default=[5], help="T values")
+    s.add_argument(
+        "--horizon",
+        type=_positive(int),
+        nargs="+",
+        default=[None],
+        help="T values (default: the model's, 5 on the rail, 6 on a free-pitch base)",
+    )
     s.add_argument("--sigma", type=_positive(float), nargs="+", default=[0.05])
     s.add_argument(
         "--temperature", type=_positive(float), nargs="+", default=[0.5], help="lambda values"

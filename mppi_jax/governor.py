@@ -186,8 +186,8 @@ def make_projector(robot, base) -> Projector:
             return jnp.where(f[best] < merit(th), trials[best], th)
 
         th = jnp.clip(jnp.asarray(angles, dtype), lo, hi)
-        # Unrolled (``iters`` is small and static): a loop on a GPU reads its predicate back
-        # to the host every iteration, which stalls the launch queue.
+        # Unrolled: ``iters`` is small and static, and the unrolled iterations fuse into fewer
+        # kernels (no loop to launch per iteration on a GPU).
         th = jax.lax.fori_loop(0, iters, gn, th, unroll=True)
         ok = jnp.all(jnp.isfinite(th))
         th = jnp.where(ok, th, jnp.clip(angles0(q), lo, hi))

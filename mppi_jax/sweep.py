@@ -162,7 +162,7 @@ class EpisodeConfig:
       sigma: noise std as a fraction of each torque limit (traced).
       temperature: MPPI lambda, relative (traced).
       kp, kd: Eq 4 gains, one per actuator (traced).
-      weights: overrides of :class:`mppi_jax.cost.CostWeights` as sorted ``(name, value)``
+      weights: overrides of the model's cost weights as sorted ``(name, value)``
         pairs (traced).
       task: a name of :data:`TASK_NAMES`, or ``"custom"`` for an explicit goal.
       goal: base goal world ``(x, z)`` [m] (traced).
@@ -335,11 +335,11 @@ def _config(
     weighting,
     zmp,
 ) -> EpisodeConfig:
-    from mppi_jax.controller import ControllerConfig
+    from mppi_jax.controller import ControllerConfig, default_horizon
 
     robot, _ = _robot_and_base(model)
     samples = _positive_int("samples", samples)
-    horizon = _positive_int("horizon", horizon)
+    horizon = default_horizon(robot) if horizon is None else _positive_int("horizon", horizon)
     ControllerConfig(
         num_samples=samples, horizon=horizon, weighting=weighting, zmp_penalty=zmp
     )  # validates the variants
@@ -369,7 +369,7 @@ def grid(
     *,
     model: str = "planar_leg",
     samples: Sequence[int] = (100,),
-    horizon: Sequence[int] = (5,),
+    horizon: Sequence[int | None] = (None,),
     sigma: Sequence[float] = (0.05,),
     temperature: Sequence[float] = (0.5,),
     kp: Sequence = (_KP,),
@@ -391,12 +391,14 @@ def grid(
     Args:
       model: shipped model name.
       samples: MPPI N values (positive integers).
-      horizon: MPPI T values (positive integers).
+      horizon: MPPI T values (positive integers; ``None``: the model's,
+        :func:`mppi_jax.controller.default_horizon`).
       sigma: noise values, fractions of the torque limits (> 0).
       temperature: MPPI lambda values (> 0).
       kp: Kp values, each a number or one per actuator (>= 0).
       kd: Kd values, as ``kp``.
-      weights: dicts of :class:`mppi_jax.cost.CostWeights` overrides (``{}``: defaults).
+      weights: dicts of overrides of the model's cost weights
+        (:func:`mppi_jax.controller.default_weights`; ``{}``: those).
       tasks: task names.
       goals: explicit base goals ``(x, z)`` [m].
       seeds: controller seeds (integers >= 0).
@@ -453,7 +455,8 @@ def configs_from_dicts(items: Sequence[dict]) -> list[EpisodeConfig]:
 
     Keys: ``model, samples, horizon, sigma, temperature, kp, kd, weights, task`` (or ``goal``
     ``[x, z]``), ``seed, duration, weighting, zmp``; the defaults are the controller's
-    (N=100, T=5, sigma 0.05, lambda 0.5, the README's gains), task ``reach``, seed 0, 1 s.
+    (N=100, the model's T and cost weights, sigma 0.05, lambda 0.5, the README's gains), task
+    ``reach``, seed 0, 1 s.
 
     Raises:
       ValueError: on an empty list, an unknown key or a bad value (see :func:`grid`).
@@ -479,7 +482,7 @@ def configs_from_dicts(items: Sequence[dict]) -> list[EpisodeConfig]:
                 i,
                 d.get("model", "planar_leg"),
                 d.get("samples", 100),
-                d.get("horizon", 5),
+                d.get("horizon"),
                 d.get("sigma", 0.05),
                 d.get("temperature", 0.5),
                 d.get("kp", _KP),
@@ -607,9 +610,9 @@ def _compiled(controller, n_ticks: int, substeps: int, chunk: int, devices: tupl
 
 def _batch_params(configs: Sequence[EpisodeConfig], dtype):
     """Host arrays of the traced values, stacked over episodes."""
-    from mppi_jax.controller import ControllerParams
+    from mppi_jax.controller import ControllerParams, default_weights
 
-    base_w = CostWeights()
+    base_w = default_weights(_robot_and_base(configs[0].model)[0])  # one model per batch
     w = {
         n: np.array([dict(c.weights).get(n, getattr(base_w, n)) for c in configs], dtype)
         for n in _WEIGHT_NAMES
