@@ -45,9 +45,16 @@ most 1.43/1.36/1.17 mm over the last 2 s), within 5 mm from about 3 to 4 s. The 
 touched the toe in all three (0.005/0.012/0.000 mm past it, inside the summary's 0.1 mm
 tolerance), so there the criteria hold with no margin. (The earlier
 settings, governor on, T = 10, capture 5000, reference at 0.03 m/s, broke the goal above.)
+
+The same runs on the MJX plant (test_mjx_plant_agrees, seed 0, both models, the three tasks in
+one vmapped program): the same criteria hold there, and the final base positions agree with
+the C plant's within MJX_TOL.
 """
 
+import functools
+
 import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 from conftest import MODELS
@@ -57,17 +64,29 @@ from mppi_jax.contact import SUPPORT_MARGIN
 from mppi_jax.reach import closest_reachable
 
 
-@pytest.fixture(scope="module", params=MODELS)
-def reach(request):
-    robot, controller = cli.build_controller(request.param, 100, None)
-    goal = cli.task_goal("reach", sim.base_xz(controller.base, robot.q0))
+@functools.cache
+def _controller(name):
+    """One controller per model with its defaults, shared by the tests (one compile)."""
+    return cli.build_controller(name, 100)
+
+
+@functools.cache
+def _mujoco_episode(name, task, duration, seed=0):
+    """An episode on MuJoCo's C plant, run once and shared (``test_mjx_plant_agrees`` compares
+    against the same runs the task tests check)."""
+    robot, controller = _controller(name)
+    goal = cli.task_goal(task, sim.base_xz(controller.base, robot.q0))
     params = controller.make_params(goal=goal)
-    log = sim.run_mujoco(controller, params, duration=3.0)
+    log = sim.run_mujoco(controller, params, duration=duration, key=jax.random.key(seed))
     return robot, controller, params, goal, log
 
 
-def test_task1_reach(reach):
-    robot, _, _, goal, log = reach
+@pytest.fixture(scope="module", params=MODELS)
+def reach(request):
+    return _mujoco_episode(request.param, "reach", 3.0)
+
+
+def _check_task1(robot, goal, log):
     s = sim.summarize(log, robot, goal)
     assert not s["any_nan"] and s["all_ok"]
     assert s["time_to_5mm"] is not None and s["time_to_5mm"] <= 3.0, s
@@ -79,9 +98,14 @@ def test_task1_reach(reach):
     assert np.all(np.abs(log.tau) <= robot.tau_limits[:, 1] + 1e-9)
 
 
+def test_task1_reach(reach):
+    robot, _, _, goal, log = reach
+    _check_task1(robot, goal, log)
+
+
 def test_fixed_seed_is_repeatable(reach):
     robot, controller, params, goal, log = reach
-    again = sim.run_mujoco(controller, params, duration=0.5)
+    again = sim.run_mujoco(controller, params, duration=0.5, key=jax.random.key(0))
     n = len(again.t)
     np.testing.assert_array_equal(again.q, log.q[:n])
     np.testing.assert_array_equal(again.tau, log.tau[:n])
@@ -91,20 +115,21 @@ def test_fixed_seed_is_repeatable(reach):
 SETTLE_TOL = 1e-2
 #: Task 2: total foot slip below this [m].
 SLIP_TOL = 1e-3
+#: The task tests' durations [s] and "no fall" drops (``None``: the base stays above half
+#: its start height, the sweep's definition, for the rail leg's goal far ahead, which rightly
+#: goes 14 cm down), per model and task.
+TASK2 = {
+    ("planar_leg", "unreachable-up"): (4.0, 0.05),
+    ("planar_leg", "unreachable-forward"): (5.0, None),
+    ("planar_leg_free", "unreachable-up"): (6.0, 0.05),
+    ("planar_leg_free", "unreachable-forward"): (6.0, 0.05),
+}
 
 
-def _check_task2(
-    name, task, duration, fall_drop=0.05, horizon=None, weights=None, governor=None, seed=0
-):
-    """``fall_drop``: the base may go at most this far below its start height [m] (``None``:
-    it must stay above half its start height, the sweep's "no fall"). ``horizon``,
-    ``weights`` (a :class:`mppi_jax.cost.CostWeights`) and ``governor`` are the controller's
-    (``None``: the model's defaults); ``seed`` its PRNG's."""
-    robot, controller = cli.build_controller(name, 100, horizon, governor=governor)
-    goal = cli.task_goal(task, sim.base_xz(controller.base, robot.q0))
+def _task2_criteria(robot, controller, goal, log, fall_drop):
+    """Task 2's criteria on one episode; ``fall_drop``: the base may go at most this far
+    below its start height [m] (``None``: it must stay above half its start height)."""
     closest, _ = closest_reachable(robot, controller.base, goal, margin=SUPPORT_MARGIN)
-    params = controller.make_params(goal=goal, weights=weights)
-    log = sim.run_mujoco(controller, params, duration=duration, key=jax.random.key(seed))
     s = sim.summarize(log, robot, goal)
     assert not s["any_nan"] and s["all_ok"]
     assert np.all(log.normal_force > 0) and np.all(log.n_contacts > 0)
@@ -117,8 +142,14 @@ def _check_task2(
     assert np.all(dist < SETTLE_TOL), dist.max()
 
 
+def _check_task2(name, task, seed=0):
+    duration, fall_drop = TASK2[name, task]
+    robot, controller, _, goal, log = _mujoco_episode(name, task, duration, seed)
+    _task2_criteria(robot, controller, goal, log, fall_drop)
+
+
 def test_task2_goal_above_rail_leg():
-    _check_task2("planar_leg", "unreachable-up", 4.0)
+    _check_task2("planar_leg", "unreachable-up")
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
@@ -128,14 +159,14 @@ def test_task2_goal_above_free_leg(seed):
     Three seeds: with the reference governor on (its target keeps the knee off its stop),
     seeds 1 and 2 fell, which seed 0 alone did not show; the governor is off by default on
     this leg."""
-    _check_task2("planar_leg_free", "unreachable-up", 6.0, seed=seed)
+    _check_task2("planar_leg_free", "unreachable-up", seed)
 
 
 def test_task2_goal_far_ahead_rail_leg():
     """The rail leg stretches out towards a goal 0.6 m ahead and 6 cm down, at the 0.15 m/s
     speed cap (about 4 s), and settles with its knee on the stop. Before the reference
     governor it chased the unreachable goal along the knee-stop arc, its CoP on the toe."""
-    _check_task2("planar_leg", "unreachable-forward", 5.0, fall_drop=None)
+    _check_task2("planar_leg", "unreachable-forward")
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
@@ -143,4 +174,52 @@ def test_task2_goal_far_ahead_free_leg(seed):
     """The free-pitch leg leans out onto its knee stop, its CoM brought to rest 2 cm inside the
     toe, and balances there (within 5 mm from about 3 s; the last second is checked), with
     the model's defaults: the same controller as the goal above and Task 1."""
-    _check_task2("planar_leg_free", "unreachable-forward", 6.0, seed=seed)
+    _check_task2("planar_leg_free", "unreachable-forward", seed)
+
+
+#: MJX plant against C plant: final base positions within this [m] (as tests/test_sim.py's
+#: reach check). Measured on the development machine: at most 0.01 mm on every task of both
+#: models (the same PRNG key on both plants; the torques differ by up to 0.04 N m, and the
+#: closed loop pulls both to the same point); the margin is for other machines' rounding,
+#: where the sampling may diverge between the plants.
+MJX_TOL = 2e-3
+MJX_DURATION = 6.0
+
+
+@pytest.fixture(scope="module", params=MODELS)
+def mjx_tasks(request):
+    """Task 1 and both Task 2 goals on the MJX plant, one vmapped program of three 6 s
+    episodes (seed 0 each; the held-joint path taken always, as in the sweeps: the same
+    dynamics, tests/test_controller.py)."""
+    name = request.param
+    robot, controller = cli.build_controller(name, 100, stop_path="always")
+    tasks = ("reach", "unreachable-up", "unreachable-forward")
+    goals = [cli.task_goal(t, sim.base_xz(controller.base, robot.q0)) for t in tasks]
+    batch = jax.tree.map(lambda *x: jnp.stack(x), *[controller.make_params(goal=g) for g in goals])
+    keys = jnp.stack([jax.random.key(0)] * len(tasks))
+    log = sim.run_mjx_batch(controller, batch, keys, duration=MJX_DURATION)
+    return name, robot, controller, dict(zip(tasks, goals)), log, tasks
+
+
+def test_mjx_plant_agrees(mjx_tasks):
+    """The same runs on the MJX plant: the same outcome as on MuJoCo's C plant.
+
+    Each episode is cut at the C run's duration (the task tests'), checked against the same
+    criteria as there, and its final base position compared with the C run's. Both plants
+    are built from the same MjModel (the same soft contacts); they differ in float precision
+    and solver details, and the controller's sampling then diverges.
+    """
+    name, robot, controller, goals, log, tasks = mjx_tasks
+    for i, task in enumerate(tasks):
+        duration = 3.0 if task == "reach" else TASK2[name, task][0]
+        n = int(round(duration / controller.config.dt))
+        mjx_log = jax.tree.map(lambda x, i=i, n=n: np.asarray(x[i, :n]), log)
+        assert mjx_log.t.shape == (n,)
+        _, _, _, _, ref = _mujoco_episode(name, task, duration)
+        if task == "reach":
+            _check_task1(robot, goals[task], mjx_log)
+        else:
+            _task2_criteria(robot, controller, goals[task], mjx_log, TASK2[name, task][1])
+        gap = np.linalg.norm(mjx_log.base_pos[-1] - ref.base_pos[-1])
+        print(f"{name} {task}: MJX vs C plant final base position {gap * 1e3:.2f} mm")
+        assert gap < MJX_TOL, (task, gap)
