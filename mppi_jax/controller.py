@@ -594,9 +594,13 @@ def default_weights(robot: Robot) -> C.CostWeights:
         term's 1 cm margin of the toe; with 1000 that cost outweighed what braking buys on
         the capture point over the horizon, and the CoM rolled past its line (goal far ahead;
         inferred, see the README);
-      - ``max_speed_x`` 0.03 m/s: the goal-seeking velocity's horizontal part capped (with the
+      - ``max_speed_x`` 0.025 m/s: the goal-seeking velocity's horizontal part capped (with the
         capture bounds), so the CoM comes to its line slowly enough to be braked there; the
-        goal above (vertical) keeps the full ``max_speed``.
+        goal above (vertical) keeps the full ``max_speed``. Over seeds 0 to 9 (T = 6, 8 s of
+        the goal above, 8 s of the goal far ahead): with 0.03 the goal far ahead ran past
+        its point and fell in seed 3 (19 of 20 runs passed, the CoP on the toe in most);
+        with 0.02 the goal above fell in seed 7 (out of seeds 0 to 7; the far-ahead goal
+        passed in all 8, the CoP about 10 mm inside the toe); with 0.025 all 20 passed.
 
     ``limit_margin`` stays at its 0.05 rad: at T = 6 the margin made no difference that
     showed (goal above and far ahead within 0.01 mm of the runs with none, seed 0); at T = 10
@@ -609,7 +613,7 @@ def default_weights(robot: Robot) -> C.CostWeights:
     """
     w = C.CostWeights()
     if planar_base(robot).pitch >= 0:
-        w = w._replace(capture=5000.0, max_speed_x=0.03)
+        w = w._replace(capture=5000.0, max_speed_x=0.025)
     return w
 
 

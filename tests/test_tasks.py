@@ -8,8 +8,8 @@ N=100, dt=0.005 on both models; T=5 on the rail leg, 6 on the free-pitch leg
 (controller.default_horizon); sigma=0.05 of each torque limit, except the free-pitch leg's hip
 at 0.015 (controller.default_sigma). Every run here uses the model's defaults
 (controller.default_weights: on the free-pitch leg capture weight 5000 and horizontal goal
-speed 0.03 m/s). Free-pitch leg, seeds 0/1/2 (the fixture runs seed 0): 2.00/3.63/2.57 mm
-from the goal at 3 s, below 5 mm from 1.20/1.03/1.14 s.
+speed 0.025 m/s). Free-pitch leg, seeds 0/1/2 (the fixture runs seed 0): 2.01/3.64/2.57 mm
+from the goal at 3 s, below 5 mm from 1.33/1.23/1.40 s (seeds 3 to 9 also pass).
 
 Task 2 (unreachable goal above the fully stretched leg, (stance x, 0.85)), on both models:
 contact kept at every tick as above (fz > 0, slip < 1 mm, plant ZMP inside the sole), nothing
@@ -21,11 +21,10 @@ region shrunk by contact.SUPPORT_MARGIN (2 cm; the same margin the controller's 
 terms keep). Above the leg the margin does not move the point, (0, 0.7465): the knee on its
 stop, the CoM 5 cm inside the heel. Free-pitch leg (checked over 6 s, since with a longer
 horizon it reached the point at about 2 s and then drifted away after the 4 s the rail leg's
-test runs), seeds 0/1/2: 5.95/7.13/4.71 mm from it at 6 s (at most 6.47/7.13/5.54 mm over
+test runs), seeds 0/1/2: 5.93/7.13/4.68 mm from it at 6 s (at most 6.45/7.13/5.49 mm over
 the last second), within 1 mm of it at about 2 s and then back off it to a level of 4 to 7 mm
-from about 4 s (not trending away: 5.5/4.5/4.8 mm at 8 s, 4.5/5.3/4.6 mm at 12 s in longer
-runs); in seed 2 the plant's CoP touched the sole's edge (0.007 mm past it, inside the
-summary's 0.1 mm tolerance).
+from about 4 s (not trending away: 5.47/4.53/4.77 mm at 8 s; with the earlier 0.03 m/s speed
+cap 4.5/5.3/4.6 mm at 12 s). Seeds 3 to 9 over 8 s: 4.3 to 6.1 mm at the end.
 
 Task 2, goal far ahead ((stance x + 0.6, 0.6)), rail leg: the same criteria; the closest
 point is (0.513, 0.521), the leg stretched towards the goal with the knee on its stop (the
@@ -38,13 +37,15 @@ above half its start height), since the base rightly goes 14 cm down on the way.
 
 Task 2, goal far ahead, free-pitch leg: the same criteria; the closest point with the 2 cm
 margin is (0.1492, 0.7300) (the knee on its stop, the CoM 2 cm inside the toe). With the
-model's defaults (no governor; T = 6, capture weight 5000, horizontal goal speed 0.03 m/s;
-see controller.default_weights for why each), seeds 0/1/2: 1.09/0.96/1.10 mm from it at 6 s
-(at most 1.13/1.01/1.10 mm over the last second; over 10 s: 1.00/0.99/1.02 mm at 10 s, at
-most 1.43/1.36/1.17 mm over the last 2 s), within 5 mm from about 3 to 4 s. The plant's CoP
-touched the toe in all three (0.005/0.012/0.000 mm past it, inside the summary's 0.1 mm
-tolerance), so there the criteria hold with no margin. (The earlier
-settings, governor on, T = 10, capture 5000, reference at 0.03 m/s, broke the goal above.)
+model's defaults (no governor; T = 6, capture weight 5000, horizontal goal speed 0.025 m/s;
+see controller.default_weights for why each), seeds 0/1/2: 1.08/0.96/1.10 mm from it at 6 s
+(at most 1.12/1.01/1.10 mm over the last second), within 5 mm from about 3 to 4 s; seeds 3 to
+9 over 8 s: 0.84 to 1.17 mm at the end. The plant's CoP touched the toe in seeds 0 and 1
+(0.006/0.011 mm past it, inside the summary's 0.1 mm tolerance; in 7 of seeds 0 to 9 over
+8 s), so
+there the criteria hold with no margin; in seed 2 it kept 12 mm. With a 0.03 m/s speed cap
+seed 3 ran past the point and fell. (The earlier settings, governor on, T = 10, capture
+5000, reference at 0.03 m/s, broke the goal above.)
 
 The same runs on the MJX plant (test_mjx_plant_agrees, seed 0, both models, the three tasks in
 one vmapped program): the same criteria hold there, and the final base positions agree with
