@@ -5,7 +5,9 @@ always:5``) it builds the controller, compiles it, and reports
 
 - the tick as the benchmark times it (state in from host NumPy, torque out to host NumPy),
 - the tick with the state already on the device and only a ``block_until_ready`` at the end
-  (what is left without the host transfers),
+  (what is left without the host transfers), and the two halves (NumPy in and a block;
+  device arrays in and the torque read back to NumPy),
+- the same transfers around a program that does nothing (the floor of a tick),
 - from a ``jax.profiler`` trace of ``--trace-ticks`` ticks: device kernels per tick, device
   busy time per tick, memory copies per tick, and the kernels that take the most time.
 
