@@ -617,6 +617,10 @@ def default_weights(robot: Robot) -> C.CostWeights:
     return w
 
 
+#: The cost weights that may be ``inf`` (a cap or a length that is then off).
+_INF_WEIGHTS = ("goal_delta", "ref_speed", "max_speed", "max_speed_x")
+
+
 def default_sigma(robot: Robot) -> np.ndarray:
     """The default ``sigma`` ``(nu,)``.
 
@@ -656,7 +660,8 @@ def make_params(
       weights: cost weights (default: :func:`default_weights`, the model's).
 
     Raises:
-      ValueError: naming the bad value (wrong goal shape, non-finite or out-of-range values).
+      ValueError: naming the bad value (wrong goal shape, non-finite or out-of-range values,
+        a negative or NaN cost weight, or an infinite one other than a cap).
     """
     dt = robot.dtype
     goal_a = np.asarray(goal, dtype=float)
@@ -680,6 +685,11 @@ def make_params(
             raise ValueError(f"{name}={v!r} must be finite and {rel} {low}.")
         vals[name] = a
     w = weights or default_weights(robot)
+    for name, v in zip(C.CostWeights._fields, w):
+        a = np.asarray(v, dtype=float)
+        if a.shape != () or np.isnan(a) or a < 0 or (np.isinf(a) and name not in _INF_WEIGHTS):
+            may = "finite and >= 0" if name not in _INF_WEIGHTS else ">= 0 (inf: no cap)"
+            raise ValueError(f"cost weight {name}={v!r} must be a scalar, {may}.")
     return ControllerParams(
         goal=jnp.asarray(goal_a, dt),
         sigma=jnp.broadcast_to(jnp.asarray(vals["sigma"], dt), (robot.nu,)),

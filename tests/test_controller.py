@@ -7,6 +7,7 @@ import pytest
 
 from mppi_jax.control import pd_feedforward
 from mppi_jax.controller import ControllerConfig, make_controller, make_params, planar_base
+from mppi_jax.cost import CostWeights
 
 
 @pytest.fixture(scope="module")
@@ -106,6 +107,9 @@ def test_bad_config(kwargs, match):
         (dict(goal=(0.0, 0.6), sigma=float("inf")), "sigma=inf"),
         (dict(goal=(0.0, 0.6), temperature=0.0), "temperature=0.0"),
         (dict(goal=(0.0, 0.6), kp=-1.0), "kp=-1.0"),
+        (dict(goal=(0.0, 0.6), weights=CostWeights(max_speed_x=-1.0)), "max_speed_x=-1.0"),
+        (dict(goal=(0.0, 0.6), weights=CostWeights(zmp=float("nan"))), "zmp=nan"),
+        (dict(goal=(0.0, 0.6), weights=CostWeights(goal=float("inf"))), "goal=inf"),
     ],
 )
 def test_bad_params(robots, kwargs, match):
