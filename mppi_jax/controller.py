@@ -575,7 +575,8 @@ HORIZON = 5
 #: away (back along x in seed 0) at T = 7 (from the closest point 0.2 mm at 2 s, 8.8 mm at
 #: 6 s and 15 mm at 8 s in seed 0; 46 and 27 mm at 8 s in seeds 1 and 2), T = 8 (9.5 mm at
 #: 4 s, seed 0) and T = 10 (17 mm at 4 s, seed 0). At T = 6 it levels off at 4 to 7 mm
-#: (seeds 0 to 2, 4 to 12 s), and the goal far ahead settles within 1.5 mm
+#: (seeds 0 to 2 from 4 to 12 s with a 0.03 m/s speed cap; seeds 0 to 9 over 8 s with the
+#: default 0.025), and the goal far ahead settles within 1.5 mm
 #: (tests/test_tasks.py's docstring).
 HORIZON_FREE_BASE = 6
 
