@@ -208,10 +208,10 @@ class ControllerConfig:
         self.mppi(3)  # validates N, T and weighting
 
     def mppi(self, nu: int) -> mppi.MPPIConfig:
-        """The MPPI configuration for ``nu`` controls (an unset horizon validated as 5)."""
+        """The MPPI configuration for ``nu`` controls (an unset horizon as :data:`HORIZON`)."""
         return mppi.MPPIConfig(
             num_samples=self.num_samples,
-            horizon=self.horizon if self.horizon is not None else 5,
+            horizon=self.horizon if self.horizon is not None else HORIZON,
             nu=nu,
             weighting=self.weighting,
             temperature_scale="relative",
@@ -622,6 +622,19 @@ def default_weights(robot: Robot) -> C.CostWeights:
 _INF_WEIGHTS = ("goal_delta", "ref_speed", "max_speed", "max_speed_x")
 
 
+def check_weight(name: str, value) -> float:
+    """A cost weight's value, checked: a scalar, not NaN, >= 0, finite unless a cap.
+
+    Raises:
+      ValueError: naming the weight and what it must be.
+    """
+    a = np.asarray(value, dtype=float)
+    if a.shape != () or np.isnan(a) or a < 0 or (np.isinf(a) and name not in _INF_WEIGHTS):
+        may = "finite and >= 0" if name not in _INF_WEIGHTS else ">= 0 (inf: no cap)"
+        raise ValueError(f"cost weight {name}={value!r} must be a scalar, {may}.")
+    return float(a)
+
+
 def default_sigma(robot: Robot) -> np.ndarray:
     """The default ``sigma`` ``(nu,)``.
 
@@ -687,10 +700,7 @@ def make_params(
         vals[name] = a
     w = weights or default_weights(robot)
     for name, v in zip(C.CostWeights._fields, w):
-        a = np.asarray(v, dtype=float)
-        if a.shape != () or np.isnan(a) or a < 0 or (np.isinf(a) and name not in _INF_WEIGHTS):
-            may = "finite and >= 0" if name not in _INF_WEIGHTS else ">= 0 (inf: no cap)"
-            raise ValueError(f"cost weight {name}={v!r} must be a scalar, {may}.")
+        check_weight(name, v)
     return ControllerParams(
         goal=jnp.asarray(goal_a, dt),
         sigma=jnp.broadcast_to(jnp.asarray(vals["sigma"], dt), (robot.nu,)),

@@ -45,7 +45,7 @@ import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from mppi_jax import mppi, sim
-from mppi_jax.controller import ControllerState
+from mppi_jax.controller import ControllerState, check_weight
 from mppi_jax.cost import CostWeights
 
 __all__ = [
@@ -206,23 +206,9 @@ class EpisodeConfig:
         return (self.model, self.samples, self.horizon, self.duration, self.weighting, self.zmp)
 
 
-#: The keys a configuration dict may have (:func:`configs_from_dicts`).
-CONFIG_KEYS = (
-    "model",
-    "samples",
-    "horizon",
-    "sigma",
-    "temperature",
-    "kp",
-    "kd",
-    "weights",
-    "task",
-    "goal",
-    "seed",
-    "duration",
-    "weighting",
-    "zmp",
-)
+#: The keys a configuration dict may have (:func:`configs_from_dicts`): the fields of an
+#: :class:`EpisodeConfig` but its ``index``.
+CONFIG_KEYS = tuple(f.name for f in dataclasses.fields(EpisodeConfig) if f.name != "index")
 
 
 @functools.lru_cache(maxsize=8)
@@ -291,10 +277,7 @@ def _weights(w) -> tuple[tuple[str, float], ...]:
     for k, v in sorted(w.items()):
         if k not in _WEIGHT_NAMES:
             raise ValueError(f"unknown cost weight {k!r}: choose among {list(_WEIGHT_NAMES)}.")
-        f = float(v)
-        if not (math.isfinite(f) and f >= 0):
-            raise ValueError(f"cost weight {k}={v!r} must be finite and >= 0.")
-        out.append((k, f))
+        out.append((k, check_weight(k, v)))
     return tuple(out)
 
 

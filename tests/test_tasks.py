@@ -66,16 +66,10 @@ from mppi_jax.reach import closest_reachable
 
 
 @functools.cache
-def _controller(name):
-    """One controller per model with its defaults, shared by the tests (one compile)."""
-    return cli.build_controller(name, 100)
-
-
-@functools.cache
 def _mujoco_episode(name, task, duration, seed=0):
     """An episode on MuJoCo's C plant, run once and shared (``test_mjx_plant_agrees`` compares
     against the same runs the task tests check)."""
-    robot, controller = _controller(name)
+    robot, controller = cli.build_controller(name, 100)  # cached: one per model
     goal = cli.task_goal(task, sim.base_xz(controller.base, robot.q0))
     params = controller.make_params(goal=goal)
     log = sim.run_mujoco(controller, params, duration=duration, key=jax.random.key(seed))
