@@ -42,7 +42,7 @@ def _median_ms(fn, n):
     return 1e3 * statistics.median(ts)
 
 
-def _trace(fn, ticks):
+def _trace(fn, ticks, top_n=12):
     import jax
 
     d = tempfile.mkdtemp()
@@ -73,7 +73,7 @@ def _trace(fn, ticks):
                 count[name] += 1
     top = [
         {"name": n[:90], "total_us_per_tick": t / 1e3 / ticks, "calls_per_tick": count[n] / ticks}
-        for n, t in per_name.most_common(12)
+        for n, t in per_name.most_common(top_n)
     ]
     return {
         "kernels_per_tick": kernels / ticks,
@@ -93,6 +93,10 @@ def main(argv=None) -> int:
     p.add_argument("--ticks", type=int, default=300)
     p.add_argument("--trace-ticks", type=int, default=20)
     p.add_argument("--out", type=Path, default=None)
+    p.add_argument("--top", type=int, default=12, help="kernels listed, by total time")
+    p.add_argument(
+        "--hlo-dir", type=Path, default=None, help="write each variant's optimised HLO here"
+    )
     a = p.parse_args(argv)
 
     from mppi_jax import runtime
@@ -178,7 +182,12 @@ def _profile(a, v: str) -> dict:
         "host_tick_again_ms": _median_ms(host_tick, a.ticks),
         "transfer_floor_ms": (floor(), _median_ms(floor, a.ticks))[1],
     }
-    row.update(_trace(device_tick, a.trace_ticks))
+    if a.hlo_dir:
+        a.hlo_dir.mkdir(parents=True, exist_ok=True)
+        text = ctrl.step.lower(params, state[0], q_dev, qd_dev).compile().as_text()
+        name = f"{a.model}_{a.samples}x{a.horizon}_{v.replace(':', '-')}.hlo.txt"
+        (a.hlo_dir / name).write_text(text)
+    row.update(_trace(device_tick, a.trace_ticks, a.top))
     return row
 
 

@@ -19,8 +19,8 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 
+from mppi_jax import linalg as la
 from mppi_jax.robot import Robot
 
 __all__ = [
@@ -72,9 +72,12 @@ def wrench6(robot: Robot, wrench: jax.Array) -> jax.Array:
     if jnp.shape(wrench) != (robot.nc,):
         raise ValueError(f"wrench has shape {jnp.shape(wrench)}; {robot.name} needs ({robot.nc},).")
     out, i = [], 0
+    zero = jnp.zeros((), wrench.dtype)
     for rows in robot.contact_rows:
-        w = jnp.zeros(6, wrench.dtype).at[np.asarray(rows)].set(wrench[i : i + len(rows)])
-        out.append(w)
+        # Placed in Python (the rows are static), not scattered: a scatter is a kernel of its
+        # own on a GPU.
+        at = {int(r): i + n for n, r in enumerate(rows)}
+        out.append(jnp.stack([wrench[at[r]] if r in at else zero for r in range(6)]))
         i += len(rows)
     return jnp.stack(out)
 
@@ -112,11 +115,13 @@ def contact_quantities(
     for (p, _), ws in zip(frames, w):
         f = f + ws[:3]
         mom = mom + ws[3:] + jnp.cross(p - p0, ws[:3])
-    f_l, m_l = R0.T @ f, R0.T @ mom
+    # 3x3 products written out (la.matmul): a batched dot this small is a kernel of its own
+    # on a GPU.
+    f_l, m_l = la.matmul(R0.T, f), la.matmul(R0.T, mom)
     fz = f_l[2]
     fz_safe = jnp.maximum(fz, FZ_MIN)
     zmp_local = jnp.stack([-m_l[1] / fz_safe, m_l[0] / fz_safe])
-    zmp = p0 + R0 @ jnp.concatenate([zmp_local, jnp.zeros(1, zmp_local.dtype)])
+    zmp = p0 + la.matmul(R0, jnp.concatenate([zmp_local, jnp.zeros(1, zmp_local.dtype)]))
     dist = support_distance(robot, zmp_local[0])
     return ContactQuantities(
         zmp_local=zmp_local,
@@ -124,7 +129,7 @@ def contact_quantities(
         support_distance=dist,
         inside=(fz > 0) & (dist <= 0),
         normal_force=fz,
-        friction_ratio=jnp.linalg.norm(f_l[:2]) / fz_safe,
+        friction_ratio=jnp.sqrt(jnp.square(f_l[0]) + jnp.square(f_l[1])) / fz_safe,
         force=f_l,
         moment=m_l,
     )

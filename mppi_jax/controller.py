@@ -46,6 +46,7 @@ import mujoco
 import numpy as np
 
 from mppi_jax import cost as C
+from mppi_jax import linalg as la
 from mppi_jax import mppi
 from mppi_jax.contact import contact_quantities, support_distance
 from mppi_jax.dynamics import State, _contact_frame, _static_torques, step
@@ -379,12 +380,15 @@ def make_controller(robot: Robot, config: ControllerConfig | None = None) -> Con
             # shrunk by the capture margin (world x; the planar foot's x axis is +-world x).
             p0, R0 = frames[0]
             heel, toe = robot.sole
-            ends = p0[0] + R0[0, 0] * jnp.stack([heel + w.capture_margin, toe - w.capture_margin])
-            v_lo, v_hi = C.capture_velocity_bounds(out.com, jnp.min(ends), jnp.max(ends), p0[2])
+            e0 = p0[0] + R0[0, 0] * (heel + w.capture_margin)
+            e1 = p0[0] + R0[0, 0] * (toe - w.capture_margin)
+            v_lo, v_hi = C.capture_velocity_bounds(
+                out.com, jnp.minimum(e0, e1), jnp.maximum(e0, e1), p0[2]
+            )
             v_lo = jnp.maximum(v_lo, -w.max_speed_x)
             v_hi = jnp.minimum(v_hi, w.max_speed_x)
             v_star = C.goal_velocity(p, params.goal, w.approach_gain, w.max_speed, v_lo, v_hi)
-            a_com = (R0 @ cq.force)[0] / total_mass
+            a_com = la.matmul(R0, cq.force)[0] / total_mass
             accel = w.accel * C.accel_error(
                 a_com, out.com_vel[0], v_star[0], w.accel_gain, w.accel_deadband
             )

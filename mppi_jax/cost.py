@@ -15,6 +15,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
+from mppi_jax import linalg as la
 from mppi_jax.contact import SUPPORT_MARGIN
 
 __all__ = [
@@ -127,7 +128,7 @@ def goal_error(p: jax.Array, goal: jax.Array, delta=jnp.inf) -> jax.Array:
     the balance terms); ``delta = inf`` gives ``|e|^2`` exactly. On the Euclidean norm, so
     that far away it still ranks by the distance Task 2's reference minimises.
     """
-    e2 = jnp.sum(jnp.square(p - goal))
+    e2 = la.small_sum(jnp.square(p - goal))
     d2 = jnp.square(jnp.where(jnp.isfinite(delta), delta, 1.0))
     huber = 2.0 * d2 * (jnp.sqrt(1.0 + e2 / d2) - 1.0)
     return jnp.where(jnp.isfinite(delta), huber, e2)
@@ -140,7 +141,7 @@ def velocity_error(p, v, goal, gain, max_speed, x_lo=-jnp.inf, x_hi=jnp.inf) -> 
     head: over 25 ms a torque changes the base velocity far more than its position, so a
     position-only cost barely ranks the samples.
     """
-    return jnp.sum(jnp.square(v - goal_velocity(p, goal, gain, max_speed, x_lo, x_hi)))
+    return la.small_sum(jnp.square(v - goal_velocity(p, goal, gain, max_speed, x_lo, x_hi)))
 
 
 def goal_velocity(p, goal, gain, max_speed, x_lo=-jnp.inf, x_hi=jnp.inf) -> jax.Array:
@@ -155,7 +156,7 @@ def goal_velocity(p, goal, gain, max_speed, x_lo=-jnp.inf, x_hi=jnp.inf) -> jax.
     balance the field asks for no motion at all (rather than a sideways pull).
     """
     v = -gain * (p - goal)
-    n = jnp.sqrt(jnp.sum(jnp.square(v)))
+    n = jnp.sqrt(la.small_sum(jnp.square(v)))
     v = v * jnp.minimum(1.0, max_speed / jnp.maximum(n, 1e-12))
     vx = jnp.clip(v[0], x_lo, x_hi)
     safe = jnp.where(jnp.abs(v[0]) > 1e-12, v[0], 1.0)
@@ -244,19 +245,19 @@ def stop_press(u, side, margin) -> jax.Array:
     s = side * u
     short = jnp.maximum(s + margin, 0.0)
     excess = jnp.maximum(-s - 4.0 * margin, 0.0)
-    return jnp.sum((jnp.square(short) + jnp.square(excess)) * jnp.abs(side))
+    return la.small_sum((jnp.square(short) + jnp.square(excess)) * jnp.abs(side))
 
 
 def effort(tau: jax.Array) -> jax.Array:
     """Squared torque [(N m)^2]."""
-    return jnp.sum(jnp.square(tau))
+    return la.small_sum(jnp.square(tau))
 
 
 def joint_limits(q: jax.Array, lo: jax.Array, hi: jax.Array, margin) -> jax.Array:
     """Squared violation of joint limits shrunk by ``margin`` [rad^2]; 0 for no limit."""
     below = jnp.maximum(lo + margin - q, 0.0)
     above = jnp.maximum(q - (hi - margin), 0.0)
-    return jnp.sum(
+    return la.small_sum(
         jnp.square(jnp.where(jnp.isfinite(lo), below, 0.0))
         + jnp.square(jnp.where(jnp.isfinite(hi), above, 0.0))
     )

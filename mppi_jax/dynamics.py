@@ -272,28 +272,36 @@ def _solve_contact(
     robot: Robot, terms: RigidBodyTerms, frames, qd, tau, contact_damping, held=None, held_rate=0.0
 ):
     M, h, Jc, Jcdot_qd = terms.M, terms.h, terms.Jc, terms.Jcdot_qd
+    unrolled = LINALG == "unrolled"
+    # Unrolled, every product is written out in scalars (la.matmul), so that on a GPU the
+    # whole solve fuses into few kernels; the other path uses jnp/LAPACK throughout.
+    mm = la.matmul if unrolled else jnp.matmul
     b_extra = None
     if contact_damping is not None:
-        b_extra = contact_damping * (Jc @ qd)
+        b_extra = contact_damping * mm(Jc, qd)
+    Jt = Jc.T
     if held is not None:
-        # Held dofs are extra constraint rows e_i (zero rows where not held) with
-        # qdd_i = -held_rate * qd_i; the stacked set may be rank-deficient.
-        E = jnp.eye(robot.nv, dtype=M.dtype) * held[:, None]
-        Jc = jnp.concatenate([Jc, E])
-        Jcdot_qd = jnp.concatenate([Jcdot_qd, held_rate * (E @ qd)])
+        # Held dofs are extra constraint rows E = diag(held) (zero rows where not held) with
+        # qdd_i = -held_rate * qd_i; the stacked set [Jc; E] may be rank-deficient.
+        Jt = jnp.concatenate([Jt, jnp.eye(robot.nv, dtype=M.dtype) * held[None, :]], axis=1)
+        Jcdot_qd = jnp.concatenate([Jcdot_qd, held_rate * held * qd])
         if b_extra is not None:
             b_extra = jnp.concatenate([b_extra, jnp.zeros(robot.nv, M.dtype)])
-    f = jnp.asarray(robot.B, M.dtype) @ tau - h
-    rhs = jnp.concatenate([Jc.T, f[:, None]], axis=1)
-    unrolled = LINALG == "unrolled"
+    f = mm(np.asarray(robot.B, M.dtype), tau) - h
+    rhs = jnp.concatenate([Jt, f[:, None]], axis=1)
     # One factorisation of M, one solve for both right-hand sides: M^-1 [Jc^T, f].
     if unrolled:
         sol = la.solve_spd(M, rhs)
     else:
         sol = jsl.cho_solve(jsl.cho_factor(M, lower=True), rhs)
     MinvJt, qdd_free = sol[:, :-1], sol[:, -1]
-    A = Jc @ MinvJt  # Jc M^-1 Jc^T = Lambda_c^-1
-    b = Jc @ qdd_free + Jcdot_qd
+    A = mm(Jc, MinvJt)  # Jc M^-1 Jc^T = Lambda_c^-1
+    b = mm(Jc, qdd_free)
+    if held is not None:
+        # The rows of E only pick (and mask) rows of what they multiply.
+        A = jnp.concatenate([A, held[:, None] * MinvJt])
+        b = jnp.concatenate([b, held * qdd_free])
+    b = b + Jcdot_qd
     if b_extra is not None:
         b = b + b_extra
     if robot.contact_full_rank and held is None:
@@ -307,8 +315,11 @@ def _solve_contact(
         cut = PINV_RCOND * jnp.max(jnp.abs(w))
         winv = jnp.where(w > cut, 1.0 / jnp.where(w > cut, w, 1.0), 0.0)
         lam = -(V * winv) @ (V.T @ b)
-    qdd = qdd_free + MinvJt @ lam
-    ok = jnp.all(jnp.isfinite(qdd)) & jnp.all(jnp.isfinite(lam))
+    qdd = qdd_free + mm(MinvJt, lam)
+    if unrolled:
+        ok = la.all_finite(qdd, lam)
+    else:
+        ok = jnp.all(jnp.isfinite(qdd)) & jnp.all(jnp.isfinite(lam))
     return ContactDynamics(
         qdd=qdd, wrench=lam[: robot.nc], ok=ok, com=terms.com, com_vel=terms.com_vel, frames=frames
     )
@@ -398,8 +409,12 @@ def step(
 def _static_torques(robot: Robot, q):
     terms = _rigid_body_terms(robot, q, jnp.zeros(robot.nv, q.dtype))
     A = jnp.concatenate([jnp.asarray(robot.B, q.dtype), terms.Jc.T], axis=1)
-    # Minimum-norm [tau; lam] with B tau + Jc^T lam = h (qdd = 0, qd = 0).
-    x = A.T @ jnp.linalg.solve(A @ A.T, terms.h)
+    # Minimum-norm [tau; lam] with B tau + Jc^T lam = h (qdd = 0, qd = 0). A has full row
+    # rank (every dof is actuated or constrained), so A A^T is positive definite.
+    if LINALG == "unrolled":
+        x = la.matmul(A.T, la.solve_spd(la.matmul(A, A.T), terms.h))
+    else:
+        x = A.T @ jnp.linalg.solve(A @ A.T, terms.h)
     return x[: robot.nu], x[robot.nu :]
 
 

@@ -104,8 +104,10 @@ def make_projector(robot, base) -> Projector:
 
     def pose(angles, foot_xz):
         h, k = angles[0], angles[1]
-        q = jnp.zeros(robot.nq, dtype)
-        q = q.at[qadr[0]].set(h).at[qadr[1]].set(k).at[qadr[2]].set(-(h + k))
+        # Assembled entry by entry (no scatter: on a GPU each is a kernel of its own).
+        at = {qadr[0]: h, qadr[1]: k, qadr[2]: -(h + k)}
+        zero = jnp.zeros((), dtype)
+        q = jnp.stack([jnp.asarray(at.get(i, zero), dtype) for i in range(robot.nq)])
         com, frames = _com_and_frames(robot, q)  # slides (and pitch) at zero
         s = frames[site][0]
         shift = foot_xz - jnp.stack([s[0], s[2]])

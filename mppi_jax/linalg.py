@@ -15,8 +15,9 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
-__all__ = ["cholesky", "cho_solve", "solve_spd", "solve_psd"]
+__all__ = ["cholesky", "cho_solve", "solve_spd", "solve_psd", "matmul", "small_sum", "all_finite"]
 
 
 def _tiny(dtype) -> float:
@@ -107,3 +108,75 @@ def solve_psd(A: jax.Array, B: jax.Array, drop_rtol: float) -> jax.Array:
     """
     L, inv = _factor(A, drop_rtol)
     return _solve_factored(L, inv, B)
+
+
+def _unpack(A) -> list:
+    """The entries of a small matrix (or vector) as nested lists, each sliced out once."""
+    if np.ndim(A) == 1:
+        return [A[i] for i in range(np.shape(A)[0])]
+    return [[A[i, j] for j in range(np.shape(A)[1])] for i in range(np.shape(A)[0])]
+
+
+def matmul(A, B):
+    """``A @ B`` for small ``A`` ``(m, k)`` and ``B`` ``(k,)`` or ``(k, n)``, as scalar products.
+
+    Either operand may be a NumPy constant: its exact zeros are skipped (a selection matrix
+    such as the actuation map ``B`` costs no multiplications). On a GPU a batched ``dot`` of
+    matrices this small is a kernel of its own; written out, it fuses with its neighbours.
+    """
+    m, k = np.shape(A)
+    vec = np.ndim(B) == 1
+    if np.shape(B)[0] != k:
+        raise ValueError(f"matmul: shapes {np.shape(A)} and {np.shape(B)} do not match.")
+    dtype = jnp.result_type(A, B)
+    const_a, const_b = isinstance(A, np.ndarray), isinstance(B, np.ndarray)
+    a = A.tolist() if const_a else _unpack(A)
+    b = _unpack(B) if not const_b else B.tolist()
+    if vec:
+        b = [[x] for x in b]
+    n = len(b[0])
+    rows = []
+    for i in range(m):
+        row = []
+        for j in range(n):
+            s = None
+            for r in range(k):
+                x, y = a[i][r], b[r][j]
+                if (const_a and x == 0.0) or (const_b and y == 0.0):
+                    continue
+                term = y if const_a and x == 1.0 else x if const_b and y == 1.0 else x * y
+                s = term if s is None else s + term
+            row.append(jnp.zeros((), dtype) if s is None else jnp.asarray(s, dtype))
+        rows.append(row[0] if vec else jnp.stack(row))
+    return jnp.stack(rows)
+
+
+def small_sum(x) -> jax.Array:
+    """The sum of all entries of a small array (up to 16), as a chain of additions.
+
+    Equal to ``jnp.sum(x)`` up to rounding; a reduction over so few entries is otherwise a
+    kernel of its own on a GPU. Larger arrays go to ``jnp.sum``.
+    """
+    x = jnp.ravel(jnp.asarray(x))
+    if x.size > 16:
+        return jnp.sum(x)
+    s = x[0]
+    for i in range(1, x.size):
+        s = s + x[i]
+    return s
+
+
+def all_finite(*xs) -> jax.Array:
+    """Whether every entry of the small arrays ``xs`` is finite, without a reduction kernel.
+
+    ``x * 0`` is 0 for a finite ``x`` and NaN for NaN or inf, so the sum of those products
+    is 0 exactly when all are finite (no overflow is possible). Larger arrays go to
+    ``jnp.isfinite`` and ``jnp.all``.
+    """
+    total = jnp.zeros((), jnp.result_type(*xs))
+    for x in xs:
+        if jnp.size(x) > 16:
+            total = total + jnp.where(jnp.all(jnp.isfinite(x)), 0.0, jnp.nan)
+        else:
+            total = total + small_sum(jnp.asarray(x) * 0.0)
+    return total == 0

@@ -397,10 +397,12 @@ def terms_and_frames(robot, q, qd):
         cols, _, (bx, bz) = kin.motion(r, kin.frames[b][2], qd, rates)
         J3 = _dense(cols, nv, zero)  # vx, vz, w
         zrow = jnp.zeros((nv,), dtype)
-        J6 = jnp.stack([J3[0], zrow, J3[1], zrow, J3[2], zrow])
-        Jd6 = jnp.stack([bx, zero, bz, zero, zero, zero]).astype(dtype)
-        J_rows.append(J6[np.asarray(sel)])
-        Jd_rows.append(Jd6[np.asarray(sel)])
+        # Rows picked in Python (a static selection), not by indexing with an array: a
+        # gather is a kernel of its own on a GPU.
+        J6 = [J3[0], zrow, J3[1], zrow, J3[2], zrow]
+        Jd6 = [bx, zero, bz, zero, zero, zero]
+        J_rows.append(jnp.stack([J6[i] for i in sel]))
+        Jd_rows.append(jnp.stack([jnp.asarray(Jd6[i], dtype) for i in sel]))
         site_frames.append(_site_frame(r, a + angle, dtype))
     mt = mass_total if mass_total > 0 else 1.0
     terms = RigidBodyTerms(
