@@ -91,13 +91,9 @@ def jax_rows(reps: int) -> dict:
             out_shardings=s_pin,
         )
         np.testing.assert_allclose(np.asarray(add_pp(q_pin, qd_pin)), q + qd, rtol=1e-6)
-        rows["jax_pinned_in_pinned_out"] = _stats(
-            lambda: np.asarray(add_pp(q_pin, qd_pin)), reps
-        )
+        rows["jax_pinned_in_pinned_out"] = _stats(lambda: np.asarray(add_pp(q_pin, qd_pin)), reps)
         rows["jax_np_to_pinned_in_pinned_out"] = _stats(
-            lambda: np.asarray(
-                add_pp(jax.device_put(q, s_pin), jax.device_put(qd, s_pin))
-            ),
+            lambda: np.asarray(add_pp(jax.device_put(q, s_pin), jax.device_put(qd, s_pin))),
             reps,
         )
     except Exception as e:  # noqa: BLE001 - report, do not stop the other rows
@@ -175,8 +171,10 @@ a_in = np.ctypeslib.as_array((ctypes.c_float * n).from_address(p_in))
 a_out = np.ctypeslib.as_array((ctypes.c_float * n).from_address(p_out))
 a_in[:] = x_np
 d_in = rt.hostGetDevicePointer(p_in, 0); d_out = rt.hostGetDevicePointer(p_out, 0)
-m_in = cp.ndarray((n,), cp.float32, cp.cuda.MemoryPointer(cp.cuda.UnownedMemory(d_in, 4 * n, None), 0))
-m_out = cp.ndarray((n,), cp.float32, cp.cuda.MemoryPointer(cp.cuda.UnownedMemory(d_out, 4 * n, None), 0))
+def wrap(ptr):
+    mem = cp.cuda.UnownedMemory(ptr, 4 * n, None)
+    return cp.ndarray((n,), cp.float32, cp.cuda.MemoryPointer(mem, 0))
+m_in, m_out = wrap(d_in), wrap(d_out)
 def mapped():
     with s:
         add(m_in, m_out)
