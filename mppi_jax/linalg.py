@@ -110,45 +110,51 @@ def solve_psd(A: jax.Array, B: jax.Array, drop_rtol: float) -> jax.Array:
     return _solve_factored(L, inv, B)
 
 
-def _unpack(A) -> list:
-    """The entries of a small matrix (or vector) as nested lists, each sliced out once."""
-    if np.ndim(A) == 1:
-        return [A[i] for i in range(np.shape(A)[0])]
-    return [[A[i, j] for j in range(np.shape(A)[1])] for i in range(np.shape(A)[0])]
-
-
 def matmul(A, B):
-    """``A @ B`` for small ``A`` ``(m, k)`` and ``B`` ``(k,)`` or ``(k, n)``, as scalar products.
+    """``A @ B`` for small ``A`` ``(m, k)`` and ``B`` ``(k,)`` or ``(k, n)``, without a ``dot``.
 
-    Either operand may be a NumPy constant: its exact zeros are skipped (a selection matrix
-    such as the actuation map ``B`` costs no multiplications). On a GPU a batched ``dot`` of
-    matrices this small is a kernel of its own; written out, it fuses with its neighbours.
+    Written as sums of scalar-times-vector products (rows of ``B``, or columns of ``A`` for
+    a vector ``B``), so that on a GPU it fuses with its neighbours instead of being a batched
+    ``dot`` kernel of its own. Either operand may be a NumPy constant: its exact zeros are
+    skipped (a selection matrix such as the actuation map costs no multiplications).
     """
     m, k = np.shape(A)
-    vec = np.ndim(B) == 1
     if np.shape(B)[0] != k:
         raise ValueError(f"matmul: shapes {np.shape(A)} and {np.shape(B)} do not match.")
     dtype = jnp.result_type(A, B)
     const_a, const_b = isinstance(A, np.ndarray), isinstance(B, np.ndarray)
-    a = A.tolist() if const_a else _unpack(A)
-    b = _unpack(B) if not const_b else B.tolist()
-    if vec:
-        b = [[x] for x in b]
-    n = len(b[0])
-    rows = []
+
+    def is_zero(x, const):
+        return const and not np.any(x)
+
+    def total(terms, shape):
+        terms = [t for t in terms if t is not None]
+        if not terms:
+            return jnp.zeros(shape, dtype)
+        out = terms[0]
+        for t in terms[1:]:
+            out = out + t
+        return jnp.asarray(out, dtype)
+
+    if np.ndim(B) == 1:
+        # sum_r A[:, r] * B[r]
+        terms = []
+        for r in range(k):
+            col, b = A[:, r], B[r]
+            skip = is_zero(col, const_a) or is_zero(b, const_b)
+            terms.append(None if skip else col * b)
+        return total(terms, (m,))
+    # row i of the product: sum_r A[i, r] * B[r, :]
+    rows_b = [B[r] for r in range(k)]
+    out = []
     for i in range(m):
-        row = []
-        for j in range(n):
-            s = None
-            for r in range(k):
-                x, y = a[i][r], b[r][j]
-                if (const_a and x == 0.0) or (const_b and y == 0.0):
-                    continue
-                term = y if const_a and x == 1.0 else x if const_b and y == 1.0 else x * y
-                s = term if s is None else s + term
-            row.append(jnp.zeros((), dtype) if s is None else jnp.asarray(s, dtype))
-        rows.append(row[0] if vec else jnp.stack(row))
-    return jnp.stack(rows)
+        terms = []
+        for r in range(k):
+            a = A[i, r]
+            skip = is_zero(a, const_a) or is_zero(rows_b[r], const_b)
+            terms.append(None if skip else a * rows_b[r])
+        out.append(total(terms, (np.shape(B)[1],)))
+    return jnp.stack(out)
 
 
 def small_sum(x) -> jax.Array:
