@@ -273,8 +273,9 @@ def _solve_contact(
 ):
     M, h, Jc, Jcdot_qd = terms.M, terms.h, terms.Jc, terms.Jcdot_qd
     unrolled = LINALG == "unrolled"
-    # Unrolled, every product is written out in scalars (la.matmul), so that on a GPU the
-    # whole solve fuses into few kernels; the other path uses jnp/LAPACK throughout.
+    # Unrolled, the products are written out too (la.matmul), so that no batched dot is left
+    # in the solve (on a GPU each is a kernel launch of its own); the other path uses
+    # jnp/LAPACK throughout.
     mm = la.matmul if unrolled else jnp.matmul
     b_extra = None
     if contact_damping is not None:
@@ -409,8 +410,9 @@ def step(
 def _static_torques(robot: Robot, q):
     terms = _rigid_body_terms(robot, q, jnp.zeros(robot.nv, q.dtype))
     A = jnp.concatenate([jnp.asarray(robot.B, q.dtype), terms.Jc.T], axis=1)
-    # Minimum-norm [tau; lam] with B tau + Jc^T lam = h (qdd = 0, qd = 0). A has full row
-    # rank (every dof is actuated or constrained), so A A^T is positive definite.
+    # Minimum-norm [tau; lam] with B tau + Jc^T lam = h (qdd = 0, qd = 0). A A^T is positive
+    # definite where A has full row rank (every dof actuated or constrained, as in both
+    # shipped legs); where it has not, neither solve below gives a finite answer.
     if LINALG == "unrolled":
         x = la.matmul(A.T, la.solve_spd(la.matmul(A, A.T), terms.h))
     else:

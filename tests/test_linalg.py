@@ -50,3 +50,48 @@ def test_solve_psd_drops_dependent_and_zero_rows():
     with jax.enable_x64(True):
         x2 = np.asarray(la.solve_psd(jnp.asarray(A2), jnp.asarray(b2), 1e-10))
     np.testing.assert_allclose(x2, np.linalg.solve(A2, b2), rtol=1e-9)
+
+
+@pytest.mark.parametrize(
+    "shape", [((3, 5), (5, 4)), ((3, 5), (5,)), ((1, 1), (1, 2)), ((6, 2), (2,))]
+)
+def test_matmul_matches_numpy(shape):
+    """Traced, NumPy-constant and batched operands; constants with zero rows and columns."""
+    rng = np.random.default_rng(len(shape[0]) + shape[0][0])
+    A = rng.normal(size=shape[0])
+    B = rng.normal(size=shape[1])
+    A[0] = 0.0  # a zero row of a constant A is skipped, not dropped from the result
+    B[-1] = 0.0
+    with jax.enable_x64(True):
+        ref = A @ B
+        for a, b in [(jnp.asarray(A), jnp.asarray(B)), (A, jnp.asarray(B)), (jnp.asarray(A), B)]:
+            out = np.asarray(la.matmul(a, b))
+            assert out.shape == ref.shape
+            np.testing.assert_allclose(out, ref, rtol=1e-12, atol=1e-12)
+        batch = jax.vmap(la.matmul)(
+            jnp.asarray(np.stack([A, 2 * A])), jnp.asarray(np.stack([B, B]))
+        )
+        np.testing.assert_allclose(np.asarray(batch), np.stack([ref, 2 * ref]), rtol=1e-12)
+        # an all-zero constant gives zeros of the right shape
+        np.testing.assert_array_equal(
+            np.asarray(la.matmul(np.zeros(shape[0]), jnp.asarray(B))), 0 * ref
+        )
+    with pytest.raises(ValueError, match="do not match"):
+        la.matmul(jnp.ones((3, 4)), jnp.ones(5))
+
+
+def test_small_sum_and_all_finite():
+    rng = np.random.default_rng(1)
+    for n in (1, 2, 5, 16, 40):  # 40: past the unrolled size, jnp.sum
+        x = rng.normal(size=n)
+        with jax.enable_x64(True):
+            np.testing.assert_allclose(float(la.small_sum(jnp.asarray(x))), x.sum(), rtol=1e-12)
+    x = jnp.asarray(rng.normal(size=(2, 3)), jnp.float32)
+    assert float(la.small_sum(x)) == pytest.approx(float(jnp.sum(x)), rel=1e-6)
+    big = jnp.ones(40)
+    assert bool(la.all_finite(x, jnp.float32(3e38) * jnp.ones(3), big))  # no overflow
+    for bad in (jnp.nan, jnp.inf, -jnp.inf):
+        assert not bool(la.all_finite(x, jnp.asarray([1.0, bad, 2.0])))
+        assert not bool(la.all_finite(big.at[7].set(bad)))
+    batched = jax.vmap(la.all_finite)(jnp.asarray([[1.0, 2.0], [1.0, jnp.nan]]))
+    np.testing.assert_array_equal(np.asarray(batched), [True, False])
