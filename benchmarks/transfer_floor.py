@@ -62,8 +62,6 @@ def jax_rows(reps: int) -> dict:
     rows["jax_dev_in_block"] = _stats(lambda: add(q_dev, qd_dev).block_until_ready(), reps)
     rows["jax_np_in_block"] = _stats(lambda: add(q, qd).block_until_ready(), reps)
     rows["jax_dev_in_np_out"] = _stats(lambda: np.asarray(add(q_dev, qd_dev)), reps)
-    ready = add(q_dev, qd_dev).block_until_ready()
-    rows["jax_readback_only"] = _stats(lambda: np.asarray(ready + 0), reps)
     rows["jax_device_put_block"] = _stats(lambda: jax.device_put(q).block_until_ready(), reps)
 
     def _readback():

@@ -388,7 +388,7 @@ def make_controller(robot: Robot, config: ControllerConfig | None = None) -> Con
             v_lo = jnp.maximum(v_lo, -w.max_speed_x)
             v_hi = jnp.minimum(v_hi, w.max_speed_x)
             v_star = C.goal_velocity(p, params.goal, w.approach_gain, w.max_speed, v_lo, v_hi)
-            a_com = la.matmul(R0, cq.force)[0] / total_mass
+            a_com = la.matmul(R0[:1], cq.force)[0] / total_mass  # world x row only
             accel = w.accel * C.accel_error(
                 a_com, out.com_vel[0], v_star[0], w.accel_gain, w.accel_deadband
             )

@@ -20,6 +20,10 @@ import numpy as np
 __all__ = ["cholesky", "cho_solve", "solve_spd", "solve_psd", "matmul", "small_sum", "all_finite"]
 
 
+#: Arrays of up to this many entries are summed by :func:`small_sum` as a chain of additions.
+SMALL_SUM_MAX = 16
+
+
 def _tiny(dtype) -> float:
     return float(jnp.finfo(dtype).tiny)
 
@@ -158,13 +162,13 @@ def matmul(A, B):
 
 
 def small_sum(x) -> jax.Array:
-    """The sum of all entries of a small array (up to 16), as a chain of additions.
+    """The sum of all entries of a small array (``SMALL_SUM_MAX``), as a chain of additions.
 
     Equal to ``jnp.sum(x)`` up to rounding; a reduction over so few entries is otherwise a
     kernel of its own on a GPU. Larger arrays go to ``jnp.sum``.
     """
     x = jnp.ravel(jnp.asarray(x))
-    if x.size > 16:
+    if x.size > SMALL_SUM_MAX:
         return jnp.sum(x)
     s = x[0]
     for i in range(1, x.size):
@@ -181,7 +185,7 @@ def all_finite(*xs) -> jax.Array:
     """
     total = jnp.zeros((), jnp.result_type(*xs))
     for x in xs:
-        if jnp.size(x) > 16:
+        if jnp.size(x) > SMALL_SUM_MAX:
             total = total + jnp.where(jnp.all(jnp.isfinite(x)), 0.0, jnp.nan)
         else:
             total = total + small_sum(jnp.asarray(x) * 0.0)
