@@ -35,8 +35,6 @@ quantities of order 10). See the tolerances in ``tests/test_dynamics.py``.
 
 from __future__ import annotations
 
-from typing import NamedTuple
-
 import jax
 import jax.numpy as jnp
 import jax.scipy.linalg as jsl
@@ -46,6 +44,7 @@ from mujoco import mjx
 from mppi_jax import linalg as la
 from mppi_jax import planar
 from mppi_jax.robot import Robot
+from mppi_jax.types import ContactDynamics, RigidBodyTerms, State
 
 __all__ = [
     "State",
@@ -77,59 +76,6 @@ TERMS_METHOD = "planar"
 #: Relative pivot below which a held-dof row counts as dependent (see
 #: :func:`mppi_jax.linalg.solve_psd`).
 HELD_DROP_RTOL = 1e-6
-
-
-class State(NamedTuple):
-    """Robot state in generalized coordinates.
-
-    Attributes:
-      q: positions, shape ``(nq,)`` [m, rad].
-      qd: velocities, shape ``(nv,)`` [m/s, rad/s].
-    """
-
-    q: jax.Array
-    qd: jax.Array
-
-
-class RigidBodyTerms(NamedTuple):
-    """The rigid-body quantities of Eq 3 at one state.
-
-    Attributes:
-      M: joint-space inertia (armature included), ``(nv, nv)``.
-      h: ``qfrc_bias - qfrc_passive`` (Coriolis, centrifugal, gravity, springs, damping), ``(nv,)``.
-      Jc: stacked contact Jacobian, ``(nc, nv)``; rows as ``Robot.contact_rows``.
-      Jcdot_qd: ``d/dt(Jc) qd``, ``(nc,)``: the contact-frame acceleration when ``qdd = 0``.
-      com: whole-body centre of mass, world ``(3,)`` [m].
-      com_vel: its velocity ``(3,)`` [m/s].
-    """
-
-    M: jax.Array
-    h: jax.Array
-    Jc: jax.Array
-    Jcdot_qd: jax.Array
-    com: jax.Array
-    com_vel: jax.Array
-
-
-class ContactDynamics(NamedTuple):
-    """Result of the contact-consistent dynamics.
-
-    Attributes:
-      qdd: generalized acceleration, ``(nv,)``.
-      wrench: contact wrench on the robot, ``(nc,)``, in world-aligned axes at each contact
-        frame's origin, rows as ``Robot.contact_rows`` (planar leg: fx [N], fz [N], my [N m]).
-      ok: scalar bool, true iff every output is finite. A jitted caller that cannot raise
-        checks this instead.
-      com, com_vel: whole-body centre of mass and its velocity at the input state, ``(3,)``.
-      frames: per contact site ``(position (3,), rotation (3, 3))`` at the input state.
-    """
-
-    qdd: jax.Array
-    wrench: jax.Array
-    ok: jax.Array
-    com: jax.Array
-    com_vel: jax.Array
-    frames: tuple
 
 
 def _site_rows(robot: Robot, m: mjx.Model, d: mjx.Data) -> jax.Array:

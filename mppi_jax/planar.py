@@ -35,6 +35,8 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 
+from mppi_jax.types import RigidBodyTerms
+
 __all__ = [
     "PlanarTree",
     "describe",
@@ -342,8 +344,6 @@ def com_and_frames(robot, q):
 
 def terms_and_frames(robot, q, qd):
     """The :class:`mppi_jax.dynamics.RigidBodyTerms` and the contact frames at ``(q, qd)``."""
-    from mppi_jax.dynamics import RigidBodyTerms
-
     tree = _tree(robot)
     nv, dtype = robot.nv, q.dtype
     kin = _Kin(tree, q, nv)
