@@ -1,20 +1,24 @@
-"""mppi_jax: whole-body MPPI for legged robots in JAX on MuJoCo MJX."""
+"""mppi_jax: whole-body MPPI for legged robots in JAX on MuJoCo MJX.
 
-from mppi_jax import cost, mppi
-from mppi_jax.contact import ContactQuantities, contact_quantities, support_distance
-from mppi_jax.control import pd_feedforward
+The layers, bottom up: the robot (:mod:`.robot`), its contact-consistent dynamics
+(:mod:`.dynamics`, the poster's Eq 3) and contact quantities (:mod:`.contact`); generic MPPI
+(:mod:`.mppi`); cost terms (:mod:`.costs`) and the task seam (:mod:`.types`'s
+:class:`Task`, :mod:`.task`); the controller (:mod:`.controller`) and the low-level law
+(:mod:`.plant`, Eq 4); robot families with their defaults and tasks (:mod:`.robots`);
+closed loops (:mod:`.sim`), sweeps (:mod:`.sweep`) and the command line (:mod:`.cli`).
+"""
+
+from mppi_jax import costs, mppi, robots, task
+from mppi_jax.contact import contact_quantities, support_distance
 from mppi_jax.controller import (
+    Controller,
     ControllerConfig,
     ControllerParams,
+    ControllerState,
     ControlOutput,
     make_controller,
-    planar_base,
 )
-from mppi_jax.cost import CostWeights
 from mppi_jax.dynamics import (
-    ContactDynamics,
-    RigidBodyTerms,
-    State,
     contact_dynamics,
     contact_frame,
     rigid_body_terms,
@@ -22,34 +26,44 @@ from mppi_jax.dynamics import (
     step,
     validate_state,
 )
+from mppi_jax.plant import PlantParams, eq4, make_plant_params
 from mppi_jax.robot import MODELS, Robot, load_robot, model_path
+from mppi_jax.task import add_terms
+from mppi_jax.types import ContactDynamics, Horizon, RigidBodyTerms, State, Step, Task
 
-__version__ = "0.1.0"
+__version__ = "0.2.0"
 
 __all__ = [
     "MODELS",
+    "ContactDynamics",
     "ControlOutput",
+    "Controller",
     "ControllerConfig",
     "ControllerParams",
-    "CostWeights",
-    "cost",
-    "make_controller",
-    "mppi",
-    "pd_feedforward",
-    "planar_base",
-    "ContactDynamics",
-    "ContactQuantities",
+    "ControllerState",
+    "Horizon",
+    "PlantParams",
     "RigidBodyTerms",
     "Robot",
     "State",
+    "Step",
+    "Task",
+    "add_terms",
     "contact_dynamics",
     "contact_frame",
     "contact_quantities",
+    "costs",
+    "eq4",
     "load_robot",
+    "make_controller",
+    "make_plant_params",
     "model_path",
+    "mppi",
     "rigid_body_terms",
+    "robots",
     "static_torques",
     "step",
     "support_distance",
+    "task",
     "validate_state",
 ]

@@ -10,15 +10,14 @@ Example::
 
 Writes ``DIR/<model>_<task>.png`` (base path, ZMP, torques), ``DIR/<model>_<task>.json``
 (the run's settings and :func:`mppi_jax.sim.summarize`), ``DIR/<model>_<task>.npz`` (the
-:class:`mppi_jax.sim.EpisodeLog` arrays and the goal) and, with ``--video``,
-``DIR/<model>_<task>.mp4``. The exit code is 0 when the run finished (whether or not the
-task was achieved), 2 on bad arguments, and 3 when a requested video could not be made.
+:class:`mppi_jax.sim.EpisodeLog` arrays) and, with ``--video``, ``DIR/<model>_<task>.mp4``.
+The exit code is 0 when the run finished (whether or not the task was achieved), 2 on bad
+arguments, and 3 when a requested video could not be made. Nothing imports this module.
 """
 
 from __future__ import annotations
 
 import argparse
-import functools
 import json
 import math
 import sys
@@ -29,10 +28,8 @@ import numpy as np
 
 from mppi_jax import runtime
 
-__all__ = ["main", "build_parser", "build_controller", "task_goal", "TASKS"]
+__all__ = ["main", "build_parser"]
 
-#: Task names; their goals are relative to the base's stance position (see task_goal).
-TASKS = ("reach", "unreachable-up", "unreachable-forward", "custom")
 PLANTS = ("mujoco", "mjx")
 
 
@@ -65,7 +62,9 @@ def _finite_float(s: str) -> float:
 def build_parser() -> argparse.ArgumentParser:
     """The ``mppi-leg`` argument parser."""
     from mppi_jax.robot import MODELS
+    from mppi_jax.robots.planar_leg import SCENARIOS
 
+    TASKS = tuple(SCENARIOS)
     p = argparse.ArgumentParser(
         prog="mppi-leg",
         description="Whole-body MPPI control of a planar leg on a MuJoCo / MJX plant.",
@@ -81,8 +80,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--task",
         choices=TASKS,
         default="reach",
-        help="reach: stance base + (0.03, -0.03); unreachable-up: (stance x, 0.85); "
-        "unreachable-forward: (stance x + 0.6, 0.60); custom: --goal X Z",
+        help="; ".join(f"{n}: {sc.help}" for n, sc in SCENARIOS.items()) + " [reach]",
     )
     r.add_argument(
         "--goal",
@@ -91,7 +89,12 @@ def build_parser() -> argparse.ArgumentParser:
         metavar=("X", "Z"),
         help="base goal, world x z [m] (only with --task custom)",
     )
-    r.add_argument("--duration", type=_positive(float), default=3.0, help="seconds [3]")
+    r.add_argument(
+        "--duration",
+        type=_positive(float),
+        default=None,
+        help="seconds (default: the task's, 3 for reach)",
+    )
     r.add_argument("--samples", type=_positive(int), default=100, help="MPPI samples N [100]")
     r.add_argument(
         "--horizon",
@@ -103,7 +106,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--sigma",
         type=_positive(float),
         default=None,
-        help="noise std as a fraction of each torque limit (default: the controller's)",
+        help="noise std as a fraction of each torque limit (default: the model's)",
     )
     r.add_argument(
         "--temperature",
@@ -117,9 +120,20 @@ def build_parser() -> argparse.ArgumentParser:
         type=_weight_values,
         default=[],
         metavar="NAME=V",
-        help="set a cost weight (repeatable; mppi_jax.cost.CostWeights), e.g. capture=5000 "
-        "ref_speed=0.03",
+        help="set a cost-term weight (repeatable; mppi_jax.robots.planar_leg.defaults.WEIGHTS), "
+        "e.g. capture=5000",
     )
+    r.add_argument(
+        "--setting",
+        action="append",
+        type=_weight_values,
+        default=[],
+        metavar="NAME=V",
+        help="set a cost setting or a governor parameter (repeatable; defaults.SETTINGS, "
+        "governor.GOVERNOR_PARAMS), e.g. max_speed=0.1 ref_speed=0.03",
+    )
+    r.add_argument("--kp", type=_gain_list, default=None, metavar="KP", help="Eq 4 Kp [30,30,15]")
+    r.add_argument("--kd", type=_gain_list, default=None, metavar="KD", help="Eq 4 Kd [1,1,0.5]")
     r.add_argument("--plant", choices=PLANTS, default="mujoco")
     r.add_argument(
         "--weighting",
@@ -140,8 +154,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--governor",
         choices=("auto", "on", "off"),
         default="auto",
-        help="reference governor: auto (on for the rail leg, off for the free-pitch leg), "
-        "on or off [auto]",
+        help="reference governor of the goal tasks: auto (on for the rail leg, off for the "
+        "free-pitch leg), on or off [auto]",
     )
     r.add_argument(
         "--no-cpu-tuning",
@@ -286,76 +300,6 @@ def _weight_values(s: str):
     return name.strip(), v
 
 
-@functools.lru_cache(maxsize=8)
-def build_controller(
-    model: str,
-    samples: int,
-    horizon: int | None = None,
-    weighting: str = "trajectory",
-    zmp: str = "smooth",
-    stop_path: str = "branch",
-    governor: bool | None = None,
-):
-    """Loads the robot and builds its controller (cached: repeated runs compile once).
-
-    Args:
-      model: shipped model name.
-      samples: MPPI samples ``N``.
-      horizon: MPPI horizon ``T`` (``None``: the model's default,
-        :func:`mppi_jax.controller.default_horizon`).
-      weighting: MPPI weighting (see :class:`mppi_jax.controller.ControllerConfig`).
-      zmp: ZMP penalty variant.
-      stop_path: ``ControllerConfig.stop_path`` (``"always"`` for controllers vmapped over
-        episodes).
-      governor: ``ControllerConfig.governor`` (``None``: the model's default).
-
-    Returns:
-      ``(robot, controller)``.
-    """
-    from mppi_jax.controller import ControllerConfig, make_controller
-    from mppi_jax.robot import load_robot
-
-    robot = load_robot(model)
-    cfg = ControllerConfig(
-        num_samples=samples,
-        horizon=horizon,
-        weighting=weighting,
-        zmp_penalty=zmp,
-        stop_path=stop_path,
-        governor=governor,
-    )
-    controller = make_controller(robot, cfg)
-    return robot, controller
-
-
-def task_goal(task: str, stance_xz, goal=None) -> np.ndarray:
-    """The base goal world ``(x, z)`` of a task.
-
-    Args:
-      task: one of :data:`TASKS`.
-      stance_xz: the base's world ``(x, z)`` at the stance keyframe.
-      goal: the goal of the ``custom`` task.
-
-    Returns:
-      The goal ``(2,)`` [m].
-
-    Raises:
-      ValueError: for an unknown task, or ``custom`` without a goal.
-    """
-    x, z = (float(v) for v in stance_xz)
-    if task == "reach":
-        return np.array([x + 0.03, z - 0.03])
-    if task == "unreachable-up":
-        return np.array([x, 0.85])
-    if task == "unreachable-forward":
-        return np.array([x + 0.6, 0.60])
-    if task == "custom":
-        if goal is None:
-            raise ValueError("--task custom needs --goal X Z.")
-        return np.asarray(goal, dtype=float)
-    raise ValueError(f"unknown task {task!r}: choose one of {TASKS}.")
-
-
 def _fmt(v, scale=1.0, unit="", digits=2):
     if v is None:
         return "n/a"
@@ -365,10 +309,27 @@ def _fmt(v, scale=1.0, unit="", digits=2):
 
 
 def _table(s: dict) -> str:
-    rows = [
-        ("final error", _fmt(s["final_error"], 1e3, " mm")),
-        ("max error, last second", _fmt(s["max_error_last_second"], 1e3, " mm")),
-        ("time to 5 mm", _fmt(s["time_to_5mm"], 1.0, " s")),
+    rows = [("success", _fmt(s["success"]) + f" ({s['criteria']} criteria)")]
+    if s["criteria"] == "track":
+        rows += [
+            ("tracking error RMS", _fmt(s["track_rms"], 1e3, " mm")),
+            ("tracking error max", _fmt(s["track_max"], 1e3, " mm")),
+        ]
+    else:
+        rows += [
+            ("final error", _fmt(s["final_error"], 1e3, " mm")),
+            ("max error, last second", _fmt(s["max_error_last_second"], 1e3, " mm")),
+            ("time to 5 mm", _fmt(s["time_to_5mm"], 1.0, " s")),
+        ]
+        if s["criteria"] == "unreachable":
+            rows.append(
+                (
+                    "closest holdable point",
+                    f"({s['closest_x']:.4f}, {s['closest_z']:.4f}) m, final base "
+                    f"{s['final_dist_closest'] * 1e3:.1f} mm from it",
+                )
+            )
+    rows += [
         ("contact kept", _fmt(s["contact_kept"])),
         (
             "foot slip / lift",
@@ -385,8 +346,30 @@ def _table(s: dict) -> str:
     return "\n".join(f"  {k:<{w}}  {v}" for k, v in rows)
 
 
+def _jsonable(x):
+    """``x`` for a strict JSON file: infinite floats as "inf" or "-inf", NaN as null."""
+    if isinstance(x, dict):
+        return {k: _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, float) and not math.isfinite(x):
+        return None if math.isnan(x) else ("inf" if x > 0 else "-inf")
+    return x
+
+
+def _split_named(pairs, parser, flag: str) -> dict:
+    out = {}
+    for name, vals in pairs:
+        if len(vals) != 1:
+            parser.error(f"{flag} {name}: one value for a run, got {vals}")
+        out[name] = vals[0]
+    return out
+
+
 def _run(args, parser) -> int:
-    from mppi_jax import sim
+    from mppi_jax import robots, sim
+    from mppi_jax.plant import make_plant_params
+    from mppi_jax.robots.planar_leg.governor import GOVERNOR_PARAMS
 
     if args.task == "custom" and args.goal is None:
         parser.error("--task custom needs --goal X Z")
@@ -394,87 +377,83 @@ def _run(args, parser) -> int:
         parser.error(f"--goal is only used with --task custom (got --task {args.task})")
 
     governor = {"auto": None, "on": True, "off": False}[args.governor]
-    robot, controller = build_controller(
-        args.model, args.samples, args.horizon, args.weighting, args.zmp, governor=governor
+    setup = robots.build(
+        args.model,
+        args.task,
+        samples=args.samples,
+        horizon=args.horizon,
+        weighting=args.weighting,
+        zmp=args.zmp,
+        governor=governor,
     )
-    stance = sim.base_xz(controller.base, robot.q0)
-    goal = task_goal(args.task, stance, args.goal)
-    kw = {}
-    if args.sigma is not None:
-        kw["sigma"] = args.sigma
-    if args.temperature is not None:
-        kw["temperature"] = args.temperature
-    if args.weight:
-        from mppi_jax.controller import default_weights
-        from mppi_jax.cost import CostWeights
-
-        w = {}
-        for name, vals in args.weight:
-            if name not in CostWeights._fields:
-                parser.error(f"--weight {name}: unknown cost weight; see mppi_jax.cost.CostWeights")
-            if len(vals) != 1:
-                parser.error(f"--weight {name}: one value (run), got {vals}")
-            w[name] = vals[0]
-        kw["weights"] = default_weights(robot)._replace(**w)  # the model's, overridden
+    robot, fam, controller = setup
+    scen = fam.scenario(args.task)
+    duration = args.duration if args.duration is not None else scen.duration
+    task_kw = fam.scenario_params(args.task, fam.stance(robot), args.goal)
+    weights = _split_named(args.weight, parser, "--weight")
+    settings = _split_named(args.setting, parser, "--setting")
+    gov = {k: settings.pop(k) for k in list(settings) if k in GOVERNOR_PARAMS}
+    if weights:
+        task_kw["weights"] = weights
+    if settings:
+        task_kw["settings"] = settings
+    if gov and scen.kind == "goal":
+        task_kw["governor"] = gov
     try:
-        params = controller.make_params(goal=goal, **kw)
+        params = controller.make_params(sigma=args.sigma, temperature=args.temperature, **task_kw)
+        plant = make_plant_params(robot, args.kp, args.kd)
     except ValueError as e:
         parser.error(str(e))
 
+    target = task_kw.get("goal")
+    where = f"goal ({target[0]:.3f}, {target[1]:.3f}) m" if target is not None else scen.help
     print(
-        f"mppi-leg: {args.model}, task {args.task}, goal ({goal[0]:.3f}, {goal[1]:.3f}) m, "
-        f"{args.duration:g} s on the {args.plant} plant, N={args.samples} "
-        f"T={controller.config.horizon}",
+        f"mppi-leg: {args.model}, task {args.task}, {where}, {duration:g} s on the "
+        f"{args.plant} plant, N={args.samples} T={controller.config.horizon}",
         flush=True,
     )
     key = jax.random.key(args.seed)
     if args.plant == "mujoco":
         log = sim.run_mujoco(
-            controller, params, duration=args.duration, key=key, progress=args.progress
+            controller, params, plant, duration=duration, key=key, progress=args.progress
         )
     else:
-        log = sim.run_mjx(controller, params, duration=args.duration, key=key)
-    summary = sim.summarize(log, robot, goal)
-    closest = None
-    if args.task.startswith("unreachable") or args.task == "custom":
-        from mppi_jax.contact import SUPPORT_MARGIN
-        from mppi_jax.reach import closest_reachable
-
-        closest, _ = closest_reachable(robot, controller.base, goal, margin=SUPPORT_MARGIN)
-        summary["closest_reachable"] = [float(v) for v in closest]
-        summary["final_distance_to_closest"] = float(np.linalg.norm(log.base_pos[-1] - closest))
+        log = sim.run_mjx(controller, params, plant, duration=duration, key=key)
+    summary = sim.summarize(log, robot, controller.task, params.task)
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     stem = f"{args.model}_{args.task}"
-    png = sim.plot_episode(log, robot, goal, out / f"{stem}.png")
+    png = sim.plot_episode(log, robot, out / f"{stem}.png", target=target)
     record = {
         "model": args.model,
         "task": args.task,
-        "goal": [float(g) for g in goal],
-        "stance_base": [float(s) for s in stance],
+        "task_params": {
+            k: np.asarray(v).tolist()
+            for k, v in task_kw.items()
+            if k not in ("weights", "settings", "governor")
+        },
+        "stance_base": [float(v) for v in fam.stance(robot)],
         "plant": args.plant,
-        "duration": args.duration,
+        "duration": duration,
         "samples": args.samples,
         "horizon": controller.config.horizon,
         "sigma": [float(f"{v:.6g}") for v in np.asarray(params.sigma)],
         "temperature": float(f"{float(params.temperature):.6g}"),
-        "weights": {name: vals[0] for name, vals in args.weight},
+        "weights": {k: float(v) for k, v in params.task.weights.items()},
+        "settings": {k: float(v) for k, v in params.task.cost._asdict().items()},
+        "kp": plant.kp.tolist(),
+        "kd": plant.kd.tolist(),
         "seed": args.seed,
         "governor": args.governor,
         "summary": summary,
     }
     js = out / f"{stem}.json"
-    js.write_text(json.dumps(record, indent=2) + "\n")
+    js.write_text(json.dumps(_jsonable(record), indent=2, allow_nan=False) + "\n")
     npz = out / f"{stem}.npz"
-    np.savez_compressed(npz, goal=goal, **log._asdict())
+    np.savez_compressed(npz, **log._asdict())
 
     print(_table(summary))
-    if closest is not None:
-        print(
-            f"  closest reachable       ({closest[0]:.4f}, {closest[1]:.4f}) m; final base "
-            f"{summary['final_distance_to_closest'] * 1e3:.1f} mm from it"
-        )
     print(f"wrote {png}\nwrote {js}\nwrote {npz} (the episode log)")
     if args.video:
         try:

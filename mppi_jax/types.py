@@ -5,11 +5,12 @@ NamedTuples of arrays: pytrees that jit, vmap and scan carry as they are.
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from collections.abc import Callable
+from typing import Any, NamedTuple
 
 import jax
 
-__all__ = ["State", "RigidBodyTerms", "ContactDynamics"]
+__all__ = ["State", "RigidBodyTerms", "ContactDynamics", "Horizon", "Step", "Task"]
 
 
 class State(NamedTuple):
@@ -63,3 +64,84 @@ class ContactDynamics(NamedTuple):
     com: jax.Array
     com_vel: jax.Array
     frames: tuple
+
+
+class Horizon(NamedTuple):
+    """The controller's horizon, as a task's ``plan`` sees it (static Python values).
+
+    Attributes:
+      steps: number of rollout steps ``T``.
+      dt: the control period and model step [s].
+    """
+
+    steps: int
+    dt: float
+
+
+class Step(NamedTuple):
+    """One step of one rollout, as a task's cost sees it.
+
+    Attributes:
+      k: index of the step in the horizon, ``0 .. T-1`` (traced int).
+      x: the state after the step.
+      dyn: the contact-consistent dynamics over the step (evaluated at the state before it):
+        its ``wrench`` acted over the step, ``com`` and ``com_vel`` are at its start.
+      contact: ZMP, normal force and friction ratio of ``dyn.wrench`` in the stance frames
+        (:class:`mppi_jax.contact.ContactQuantities`).
+      u: the sample's torque correction about the holding torque ``(nu,)`` [N m].
+      tau: the torque applied over the step ``(nu,)`` [N m].
+      stop_side: per actuator +1 on its lower stop, -1 on its upper stop, 0 off them, for
+        the joints the rollout holds still (``None`` on the path with no joint held).
+      frames: the stance contact frames at the start of the tick, per contact site
+        ``(position (3,), rotation (3, 3))``.
+    """
+
+    k: jax.Array
+    x: State
+    dyn: ContactDynamics
+    contact: Any
+    u: jax.Array
+    tau: jax.Array
+    stop_side: jax.Array | None
+    frames: tuple
+
+
+class Task(NamedTuple):
+    """A control task: what MPPI's rollouts are scored by, and how an episode is judged.
+
+    A task is pure functions (in the spirit of ``optax.GradientTransformation``), bound to a
+    robot when it is built; the controller (:func:`mppi_jax.make_controller`) knows nothing
+    else of it. Its traced parameters are a pytree (new values never recompile) with a
+    ``weights`` field: a dict of one scale per cost-term name. The controller's cost of a
+    step is ``sum(weights[name] * term)`` over the terms that ``stage_cost`` returns, plus,
+    at the last step of the horizon, the same sum over ``terminal_cost``'s terms.
+
+    Attributes:
+      name: a short name (for logs and messages).
+      init: ``init(params, q) -> state``: the task's own state at the measured position
+        ``q`` (a pytree; ``()`` for none).
+      plan: ``plan(params, state, x0, horizon) -> (ref, state)``, once per control tick at
+        the measured :class:`State` ``x0``: the reference at every step of the horizon,
+        an array ``(T, d)`` (row ``k`` is what step ``k`` is scored against; row 0 is
+        logged), and the task's new state.
+      stage_cost: ``stage_cost(params, ref_k, step) -> {name: scalar}``: the unweighted cost
+        terms of one rollout :class:`Step` against its row of the reference.
+      terminal_cost: ``terminal_cost(params, ref_k, step) -> {name: scalar}``: the terms
+        added at the last step of the horizon.
+      make_params: ``make_params(**kw) -> params``: validated parameters, every leaf an
+        array of the robot's float type.
+      evaluate: ``evaluate(log, params) -> dict``: the task's metrics of one finished
+        episode (:class:`mppi_jax.sim.EpisodeLog`, host NumPy) with its ``success``; the one
+        implementation the CLI summary, the sweeps and the tests use.
+      observe: ``observe(q) -> (d_obs,)``: the quantity the task controls (the planar legs:
+        the base's world ``(x, z)``), for logs and plots; jittable, vmappable.
+    """
+
+    name: str
+    init: Callable
+    plan: Callable
+    stage_cost: Callable
+    terminal_cost: Callable
+    make_params: Callable
+    evaluate: Callable
+    observe: Callable

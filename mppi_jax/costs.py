@@ -1,7 +1,8 @@
 """Composable, pure cost terms for whole-body MPPI.
 
-Each term maps the quantities of one rollout step to a non-negative scalar; the weights live
-in :class:`CostWeights`, a pytree of arrays, so changing a weight never recompiles. The seed
+Each term maps the quantities of one rollout step to a non-negative scalar, unweighted: a
+task returns its terms by name and its parameters carry one weight per name (traced, so
+changing a weight never recompiles; :mod:`mppi_jax.task`). The seed
 poster's cost (its Eq 2) is ``goal error + 1000 * 1[ZMP outside the support region]``:
 :func:`zmp_indicator` is that literal term and :func:`zmp_smooth` a distance-based variant
 that also ranks samples inside the penalty region (an indicator gives MPPI no preference
@@ -10,20 +11,17 @@ among samples that all violate it, nor a margin among those that do not).
 
 from __future__ import annotations
 
-from typing import NamedTuple
-
 import jax
 import jax.numpy as jnp
 
 from mppi_jax import linalg as la
-from mppi_jax.contact import SUPPORT_MARGIN
 
 __all__ = [
-    "CostWeights",
     "ZMP_PENALTIES",
     "goal_error",
     "velocity_error",
     "goal_velocity",
+    "clip_horizontal",
     "zmp_indicator",
     "zmp_smooth",
     "capture_point",
@@ -38,86 +36,6 @@ __all__ = [
 
 #: Choices of the ZMP term: the seed's literal indicator, or the smooth distance variant.
 ZMP_PENALTIES = ("indicator", "smooth")
-
-
-class CostWeights(NamedTuple):
-    """Weights of the cost terms (traced scalars; units make each term dimensionless).
-
-    Attributes:
-      goal: on the squared base position error [1/m^2].
-      goal_delta: beyond this distance the goal term grows linearly instead of
-        quadratically (pseudo-Huber; ``inf``: plain quadratic) [m]. Bounds the pull of an
-        unreachable goal, so that it cannot outweigh the balance terms.
-      pitch: on the squared base pitch (free-pitch models) [1/rad^2].
-      pitch_rate: on the squared error of the base pitch rate from the pitch-seeking rate
-        ``-pitch_gain * pitch`` (free-pitch models) [s^2/rad^2].
-      pitch_gain: gain of the pitch-seeking rate [1/s].
-      velocity: on the squared error from the goal-seeking base velocity [s^2/m^2].
-      accel: on the squared error of the horizontal centre-of-mass acceleration from
-        ``-accel_gain (v_com - v*)`` (free-base models; see :func:`accel_error`) [s^4/m^2].
-      accel_gain: rate at which that asks the CoM velocity to follow ``v*`` [1/s].
-      accel_deadband: acceleration errors below this cost nothing [m/s^2].
-      terminal: multiplies the goal, pitch and velocity terms at the last step.
-      zmp: on the ZMP term (the seed: 1000).
-      capture: on the capture-point term (same shape as the ZMP term; see
-        :func:`capture_point`).
-      unilateral: on the squared normal-force shortfall below ``fz_min`` [1/N^2].
-      friction: on the squared excess of |ft|/fz over ``mu``.
-      effort: on the squared torque correction [1/(N m)^2].
-      limits: on the squared joint-limit violation (inside a margin) [1/rad^2].
-      stop_press: on the squared shortfall of the torque with which a joint resting on its
-        stop presses into it (see :func:`stop_press`) [1/(N m)^2].
-      stop_margin: the torque beyond the static holding torque with which a joint on its stop
-        must press into it [N m].
-      fz_min: normal force the foot must keep [N].
-      mu: friction coefficient the foot may use (below the plant's, for margin).
-      zmp_margin: distance the ZMP keeps from the sole's edges [m].
-      capture_margin: distance the capture point keeps from the sole's edges [m] (Task 2's
-        :data:`mppi_jax.contact.SUPPORT_MARGIN`, which its reference uses too).
-      governor_margin: distance from the sole's edges inside which the reference governor
-        keeps the static CoM of the goal it projects (free-pitch base) [m]
-        (:mod:`mppi_jax.governor`).
-      ref_speed: the speed at which the governor's reference moves towards the projected
-        goal [m/s] (``inf``: it jumps there; see :func:`mppi_jax.controller.make_params` for
-        the per-model default).
-      limit_margin: distance the joints keep from their limits [rad] (also the reference
-        governor's joint margin).
-      approach_gain: gain of the goal-seeking base velocity ``-k (p - goal)`` [1/s].
-      max_speed: cap of the norm of the goal-seeking base velocity [m/s].
-      max_speed_x: cap of its horizontal component on a free-pitch base [m/s], applied with
-        the capture-point bounds (the component along the ground is what carries the CoM
-        towards the sole's edge, where it must be braked; vertical motion barely moves it).
-        ``inf`` here; :func:`mppi_jax.controller.default_weights` sets it on a free base.
-    """
-
-    goal: jax.Array = 1.0e4
-    goal_delta: jax.Array = 0.02
-    pitch: jax.Array = 1.0e3
-    pitch_rate: jax.Array = 1000.0
-    pitch_gain: jax.Array = 4.0
-    velocity: jax.Array = 2.0e3
-    accel: jax.Array = 500.0
-    accel_gain: jax.Array = 10.0
-    accel_deadband: jax.Array = 0.3
-    terminal: jax.Array = 5.0
-    zmp: jax.Array = 1000.0
-    capture: jax.Array = 1000.0
-    unilateral: jax.Array = 1.0
-    friction: jax.Array = 1.0e4
-    effort: jax.Array = 0.0
-    limits: jax.Array = 1.0e5
-    stop_press: jax.Array = 10.0
-    stop_margin: jax.Array = 3.0
-    fz_min: jax.Array = 15.0
-    mu: jax.Array = 0.6
-    zmp_margin: jax.Array = 0.01
-    capture_margin: jax.Array = SUPPORT_MARGIN
-    governor_margin: jax.Array = SUPPORT_MARGIN
-    ref_speed: jax.Array = jnp.inf
-    limit_margin: jax.Array = 0.05
-    approach_gain: jax.Array = 4.0
-    max_speed: jax.Array = 0.15
-    max_speed_x: jax.Array = jnp.inf
 
 
 def goal_error(p: jax.Array, goal: jax.Array, delta=jnp.inf) -> jax.Array:
@@ -158,7 +76,16 @@ def goal_velocity(p, goal, gain, max_speed, x_lo=-jnp.inf, x_hi=jnp.inf) -> jax.
     v = -gain * (p - goal)
     n = jnp.sqrt(la.small_sum(jnp.square(v)))
     v = v * jnp.minimum(1.0, max_speed / jnp.maximum(n, 1e-12))
-    vx = jnp.clip(v[0], x_lo, x_hi)
+    return clip_horizontal(v, x_lo, x_hi)
+
+
+def clip_horizontal(v: jax.Array, lo, hi) -> jax.Array:
+    """``v`` with its x component clipped to ``[lo, hi]`` and the others scaled by as much.
+
+    The direction is kept where the clip bites, so a velocity clipped at the edge of balance
+    asks for less motion overall rather than for a sideways pull.
+    """
+    vx = jnp.clip(v[0], lo, hi)
     safe = jnp.where(jnp.abs(v[0]) > 1e-12, v[0], 1.0)
     ratio = jnp.where(vx != v[0], jnp.clip(vx / safe, 0.0, 1.0), 1.0)
     return jnp.concatenate([vx[None], v[1:] * ratio])

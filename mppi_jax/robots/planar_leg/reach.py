@@ -24,16 +24,24 @@ import mujoco
 import numpy as np
 
 from mppi_jax.robot import Robot
+from mppi_jax.robots.planar_leg.base import PlanarBase, base_xz
 
-__all__ = ["closest_reachable", "static_feasible"]
+__all__ = ["SUPPORT_MARGIN", "closest_reachable", "static_feasible"]
+
+#: The safety margin of the family's goal tasks [m]: the support region is the sole shrunk by
+#: this much at the heel and the toe, both in the reference (``closest_reachable(...,
+#: margin=SUPPORT_MARGIN)``) and in the controller's capture-point and governor terms. The
+#: closest point with no margin puts the free-pitch leg's centre of mass exactly over the toe,
+#: a pose no controller can hold robustly.
+SUPPORT_MARGIN = 0.02
 
 
-def _pose(robot: Robot, base, d, hip_knee, foot0, pitch=0.0):
+def _pose(robot: Robot, base: PlanarBase, d, hip_knee, foot0, pitch=0.0):
     """Position ``q`` with the joint angles given and the foot at ``foot0``, flat."""
     m = robot.mj_model
     act = list(robot.actuated_dofs)
     q = np.zeros(m.nq)
-    if base.pitch >= 0:
+    if base.free_pitch:
         q[base.pitch] = pitch
     q[act[0]], q[act[1]] = hip_knee
     q[act[2]] = -(pitch + hip_knee[0] + hip_knee[1])  # flat foot: the pitches sum to zero
@@ -145,11 +153,11 @@ def closest_reachable(
 
     Args:
       robot: a planar leg (three hinge joints hip, knee, ankle about y, in actuator order).
-      base: its :class:`mppi_jax.controller.PlanarBase`.
+      base: its :class:`mppi_jax.robots.planar_leg.base.PlanarBase`.
       goal: the base goal world ``(x, z)`` [m].
       mu: friction coefficient the foot may use.
       margin: safety margin of the support region (see :func:`static_feasible`) [m]; Task 2
-        uses :data:`mppi_jax.contact.SUPPORT_MARGIN`, the one the controller keeps.
+        uses :data:`SUPPORT_MARGIN`, the one the controller keeps.
       coarse: grid step of the first search over hip and knee angles [rad].
       fine: grid step of the refinement around each coarse candidate [rad].
       tol: every feasible coarse pose within this distance [m] of the nearest feasible one
@@ -175,13 +183,10 @@ def closest_reachable(
     act = list(robot.actuated_dofs)
     rng = [m.jnt_range[m.dof_jntid[i]] for i in act[:2]]
 
-    def base_p(q):
-        return np.array([q[base.x] + base.origin[0], q[base.z] + base.origin[1]])
-
     def candidates(hs, ks):
         """Feasible grid poses, nearest first: all within ``tol`` of the nearest one."""
         poses = [(h, k, _pose(robot, base, d, (h, k), foot0)) for h in hs for k in ks]
-        dists = np.array([np.linalg.norm(base_p(q) - goal) for _, _, q in poses])
+        dists = np.array([np.linalg.norm(base_xz(base, q) - goal) for _, _, q in poses])
         found = []
         for i in np.argsort(dists, kind="stable"):
             if found and dists[i] > found[0][0] + tol:
@@ -206,4 +211,4 @@ def closest_reachable(
         if fine_best and fine_best[0][0] < best[0]:
             best = (fine_best[0][0], fine_best[0][1][2])
     q = best[1]
-    return base_p(q), q
+    return base_xz(base, q), q

@@ -40,9 +40,21 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from mppi_jax.dynamics import _com_and_frames
+from mppi_jax import dynamics
+from mppi_jax.robots.planar_leg.base import PlanarBase, base_xz
 
-__all__ = ["Projector", "make_projector"]
+__all__ = [
+    "Projector",
+    "make_projector",
+    "GovernorParams",
+    "GovernorState",
+    "Governor",
+    "make_governor",
+    "GOVERNOR_PARAMS",
+]
+
+#: The governor's default parameters (see :class:`GovernorParams`).
+GOVERNOR_PARAMS = {"com_margin": 0.02, "joint_margin": 0.05, "ref_speed": float("inf")}
 
 #: Weight of the squared constraint violations against the squared goal error; at the
 #: optimum a violation is about ``|p - goal| / penalty`` [m] (0.05 mm for a goal 0.5 m off).
@@ -76,12 +88,12 @@ class Projector(NamedTuple):
     pose: object
 
 
-def make_projector(robot, base) -> Projector:
+def make_projector(robot, base: PlanarBase) -> Projector:
     """Builds the governor's projection for a planar leg (hip, knee, ankle in actuator order).
 
     Args:
       robot: the robot.
-      base: its :class:`mppi_jax.controller.PlanarBase`.
+      base: its :class:`mppi_jax.robots.planar_leg.base.PlanarBase`.
     """
     m = robot.mj_model
     act = [int(i) for i in robot.actuated_dofs]
@@ -93,7 +105,7 @@ def make_projector(robot, base) -> Projector:
     qadr = [int(m.jnt_qposadr[jnt[i]]) for i in act]
     site = 0  # the first contact site: the foot
     heel, toe = robot.sole
-    free_pitch = base.pitch >= 0
+    free_pitch = base.free_pitch
     dtype = robot.dtype
     origin = np.asarray(base.origin)
     # The flat-footed pose needs the three pitch angles to sum to zero: sum of the hinge
@@ -108,7 +120,7 @@ def make_projector(robot, base) -> Projector:
         at = {qadr[0]: h, qadr[1]: k, qadr[2]: -(h + k)}
         zero = jnp.zeros((), dtype)
         q = jnp.stack([jnp.asarray(at.get(i, zero), dtype) for i in range(robot.nq)])
-        com, frames = _com_and_frames(robot, q)  # slides (and pitch) at zero
+        com, frames = dynamics._com_and_frames(robot, q)  # slides (and pitch) at zero
         s = frames[site][0]
         shift = foot_xz - jnp.stack([s[0], s[2]])
         p = jnp.asarray(origin, dtype) + shift
@@ -150,7 +162,7 @@ def make_projector(robot, base) -> Projector:
         q = jnp.asarray(q)
         goal = jnp.asarray(goal, dtype)
         # Where the foot stands now (its contact site), at the measured pose.
-        s = _com_and_frames(robot, q)[1][site][0]
+        s = dynamics._com_and_frames(robot, q)[1][site][0]
         foot_xz = jnp.stack([s[0], s[2]])
         lo = jnp.asarray(q_lo[:2], dtype) + joint_margin
         hi = jnp.asarray(q_hi[:2], dtype) - joint_margin
@@ -197,3 +209,75 @@ def make_projector(robot, base) -> Projector:
         return p, th
 
     return Projector(angles0=angles0, project=project, pose=pose)
+
+
+class GovernorParams(NamedTuple):
+    """The governor's traced parameters.
+
+    Attributes:
+      com_margin: on a free-pitch base, how far inside the sole's edges the static CoM of
+        the projected goal stays [m].
+      joint_margin: how far inside their ranges the joints of the projected pose stay [rad].
+      ref_speed: the speed at which the reference moves towards the projected goal [m/s]
+        (``inf``: it jumps there).
+    """
+
+    com_margin: jax.Array
+    joint_margin: jax.Array
+    ref_speed: jax.Array
+
+
+class GovernorState(NamedTuple):
+    """The governor's own state, carried between ticks.
+
+    Attributes:
+      angles: the (hip, knee) of the last tick's projection ``(2,)``, its warm start.
+      point: the moving reference, world ``(x, z)`` [m].
+    """
+
+    angles: jax.Array
+    point: jax.Array
+
+
+class Governor(NamedTuple):
+    """The reference governor as a hook with its own state (optax-style ``init`` / ``update``).
+
+    Attributes:
+      init: ``init(q) -> GovernorState``: the warm start at the measured pose, the
+        reference at the measured base position.
+      update: ``update(params, state, goal, q, dt) -> (reference (2,), state)``: the goal
+        projected onto what the leg can hold with its foot where it stands at ``q``, and the
+        reference moved towards it at ``params.ref_speed`` at most.
+      projector: the underlying :class:`Projector`.
+    """
+
+    init: object
+    update: object
+    projector: Projector
+
+
+def make_governor(robot, base: PlanarBase, iters: int = 2) -> Governor:
+    """The reference governor of a planar leg, with ``iters`` Gauss-Newton iterations a tick.
+
+    Raises:
+      ValueError: if the leg is not a 3-hinge (hip, knee, ankle) leg, or ``iters`` < 1.
+    """
+    if isinstance(iters, bool) or not isinstance(iters, int) or iters < 1:
+        raise ValueError(f"governor_iters={iters!r} must be an int >= 1.")
+    proj = make_projector(robot, base)
+
+    def init(q) -> GovernorState:
+        q = jnp.asarray(q)
+        return GovernorState(angles=proj.angles0(q), point=base_xz(base, q))
+
+    def update(params: GovernorParams, state: GovernorState, goal, q, dt: float):
+        target, angles = proj.project(
+            goal, q, state.angles, params.com_margin, params.joint_margin, iters
+        )
+        ref = state.point
+        delta = target.astype(q.dtype) - ref
+        n = jnp.sqrt(jnp.sum(jnp.square(delta)))
+        ref = ref + delta * jnp.minimum(1.0, params.ref_speed * dt / jnp.maximum(n, 1e-12))
+        return ref, GovernorState(angles=angles, point=ref)
+
+    return Governor(init=init, update=update, projector=proj)

@@ -1,0 +1,98 @@
+"""The low-level law between the controller and the plant (the seed's Eq 4), written once.
+
+Every plant substep applies ``tau = clip(tau* + Kp (q_des - q) - Kd qd)`` on the actuated
+joints, with the measured ``q``, ``qd`` of that substep and the controller's last ``tau*``,
+``q_des``. The gains are the plant side's own parameters (:class:`PlantParams`): the
+controller never reads them. :func:`eq4` takes NumPy arrays (the MuJoCo C plant's host
+loop, where a jax call per substep would cost more than the law) or jax arrays (the MJX
+plant, traced); the arithmetic is the same.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from mppi_jax.robot import Robot
+
+__all__ = ["PlantParams", "KP", "KD", "make_plant_params", "eq4", "clip_torque"]
+
+#: The default Eq 4 gains of a 3-joint leg (hip, knee, ankle) [N m/rad], [N m s/rad].
+KP = (30.0, 30.0, 15.0)
+KD = (1.0, 1.0, 0.5)
+
+
+class PlantParams(NamedTuple):
+    """The gains of Eq 4, one per actuator.
+
+    Attributes:
+      kp: proportional gains ``(nu,)`` [N m/rad] (>= 0).
+      kd: damping gains ``(nu,)`` [N m s/rad] (>= 0).
+    """
+
+    kp: np.ndarray
+    kd: np.ndarray
+
+
+def make_plant_params(robot: Robot, kp=None, kd=None) -> PlantParams:
+    """Validated Eq 4 gains: a number for every joint or one per actuator.
+
+    The defaults are :data:`KP` and :data:`KD` for a 3-actuator robot; other robots must
+    give their gains.
+
+    Raises:
+      ValueError: naming a gain that is negative, not finite, or of the wrong length.
+    """
+    out = {}
+    for name, v, default in (("kp", kp, KP), ("kd", kd, KD)):
+        if v is None:
+            if robot.nu != len(default):
+                raise ValueError(
+                    f"{name}: no default for {robot.nu} actuators (the defaults are for a "
+                    f"3-joint leg): pass {name} (a number or one per actuator)."
+                )
+            v = default
+        if isinstance(v, (bool, np.bool_)):
+            raise ValueError(f"{name}={v!r} must be a number or {robot.nu} numbers, not a bool.")
+        a = np.asarray(v, dtype=float)
+        if a.ndim == 0:
+            a = np.full(robot.nu, float(a))
+        if a.shape != (robot.nu,) or not np.all(np.isfinite(a)) or np.any(a < 0):
+            raise ValueError(
+                f"{name}={v!r} must be a finite number >= 0 or {robot.nu} of them (one per "
+                "actuator)."
+            )
+        out[name] = a
+    return PlantParams(kp=out["kp"], kd=out["kd"])
+
+
+def clip_torque(robot: Robot, tau):
+    """Saturates ``(nu,)`` torques at the actuator limits (NumPy in, NumPy out; jax likewise)."""
+    xp = jnp if isinstance(tau, jax.Array) else np
+    lim = robot.tau_limits.astype(tau.dtype)
+    return xp.clip(tau, lim[:, 0], lim[:, 1])
+
+
+def eq4(robot: Robot, tau_star, q_des, q, qd, gains: PlantParams):
+    """Eq 4 on the actuated joints: ``clip(tau* + Kp (q_des - q) - Kd qd)``.
+
+    Args:
+      robot: the robot (its actuated joints and torque limits).
+      tau_star: the controller's feedforward torque ``(nu,)`` [N m].
+      q_des: desired positions, full ``(nq,)`` (the actuated joints' entries are used).
+      q: measured positions ``(nq,)``.
+      qd: measured velocities ``(nv,)``.
+      gains: the :class:`PlantParams`.
+
+    Returns:
+      The saturated command ``(nu,)``, NumPy if every input is NumPy, else a jax array.
+    """
+    pos = np.asarray(
+        robot.actuated_qpos if hasattr(robot, "actuated_qpos") else robot.actuated_dofs
+    )
+    vel = np.asarray(robot.actuated_dofs)
+    tau = tau_star + gains.kp * (q_des[pos] - q[pos]) - gains.kd * qd[vel]
+    return clip_torque(robot, tau)

@@ -1,0 +1,118 @@
+"""Where a planar leg's floating base is, in its coordinates: the one place that knows.
+
+A planar leg's base moves on slide joints along world x and z, with an optional pitch
+hinge about y (the free-pitch leg; on the rail leg the pitch is held). Everything else of
+this family (tasks, defaults, governor, reference) reads the base through this module.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+
+from mppi_jax.robot import Robot
+
+__all__ = ["PlanarBase", "planar_base", "base_xz", "base_state", "why_not_planar_leg"]
+
+
+class PlanarBase(NamedTuple):
+    """The floating base of a planar leg (static).
+
+    Attributes:
+      x, z: dof indices (and position addresses) of the base slides along world x and z.
+      pitch: dof index of the base pitch hinge, or -1 if the pitch is held.
+      origin: world ``(x, z)`` of the base body when its slides are at zero.
+    """
+
+    x: int
+    z: int
+    pitch: int
+    origin: tuple[float, float]
+
+    @property
+    def free_pitch(self) -> bool:
+        """Whether the base pitch is free.
+
+        Then the ground is the only support, the ZMP is tied to the centre of mass's motion,
+        and the balance terms apply.
+        """
+        return self.pitch >= 0
+
+
+def _find(robot: Robot) -> dict:
+    m = robot.mj_model
+    found = {}
+    for dof in robot.base_dofs:
+        j = int(m.dof_jntid[dof])
+        axis = np.round(m.jnt_axis[j], 9)
+        kind = int(m.jnt_type[j])
+        if kind == int(mujoco.mjtJoint.mjJNT_SLIDE) and np.allclose(axis, [1, 0, 0]):
+            found["x"] = dof
+        elif kind == int(mujoco.mjtJoint.mjJNT_SLIDE) and np.allclose(axis, [0, 0, 1]):
+            found["z"] = dof
+        elif kind == int(mujoco.mjtJoint.mjJNT_HINGE) and np.allclose(axis, [0, 1, 0]):
+            found["pitch"] = dof
+    return found
+
+
+def why_not_planar_leg(robot: Robot) -> list[str]:
+    """Why ``robot`` is not a planar leg of this family (empty if it is one)."""
+    found = _find(robot)
+    why = []
+    if "x" not in found or "z" not in found:
+        why.append(
+            f"the base needs slide joints along world x and z among the unactuated dofs "
+            f"{robot.base_dofs}; found {sorted(found)}"
+        )
+    if robot.nq != robot.nv:
+        why.append("the joints must be hinges and slides (nq == nv)")
+    return why
+
+
+def planar_base(robot: Robot) -> PlanarBase:
+    """Finds the base slides (x, z) and the optional pitch hinge among the unactuated dofs.
+
+    Raises:
+      ValueError: if the model's base is not a planar x-z slide pair (with optional pitch).
+    """
+    why = why_not_planar_leg(robot)
+    if why:
+        raise ValueError(f"{robot.name}: not a planar leg: {'; '.join(why)}.")
+    found = _find(robot)
+    m = robot.mj_model
+    d = mujoco.MjData(m)
+    mujoco.mj_kinematics(m, d)  # qpos0: slides at zero
+    body = int(m.jnt_bodyid[m.dof_jntid[found["x"]]])
+    return PlanarBase(
+        x=found["x"],
+        z=found["z"],
+        pitch=found.get("pitch", -1),
+        origin=(float(d.xpos[body][0]), float(d.xpos[body][2])),
+    )
+
+
+def base_xz(base: PlanarBase, q):
+    """World ``(x, z)`` of the base for positions ``q`` ``(..., nq)`` -> ``(..., 2)`` [m].
+
+    NumPy in, NumPy out (host logs); a jax array in, a jax array out (traced code).
+    """
+    xp = jnp if isinstance(q, jax.Array) else np
+    q = q if isinstance(q, jax.Array) else np.asarray(q)
+    return xp.stack([q[..., base.x] + base.origin[0], q[..., base.z] + base.origin[1]], axis=-1)
+
+
+def base_state(base: PlanarBase, q: jax.Array, qd: jax.Array):
+    """Base position ``(2,)``, velocity ``(2,)``, pitch and pitch rate of one state (traced).
+
+    The pitch and its rate are 0 where the pitch is held.
+    """
+    p = base_xz(base, q)
+    v = jnp.stack([qd[base.x], qd[base.z]])
+    zero = jnp.zeros((), q.dtype)
+    pitch = q[base.pitch] if base.free_pitch else zero
+    pitch_rate = qd[base.pitch] if base.free_pitch else zero
+    return p, v, pitch, pitch_rate

@@ -1,0 +1,141 @@
+"""The defaults of the planar-leg family, per model, in one place.
+
+Where the base pitch is held (the rail leg, the poster's system) they are the seed's:
+N = 100, T = 5, sigma = 0.05 of each torque limit. On a free-pitch base the leg balances on
+its foot, and four values differ: the horizon, the hip's noise, the capture-point weight and
+a cap on the horizontal goal-seeking speed. Why each, and the search that chose them, is in
+``docs/tuning.md``; the free-pitch values are the edge of a working range found seed by seed,
+not derived from the model.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from mppi_jax.controller import SIGMA, ControllerConfig
+from mppi_jax.robot import Robot
+from mppi_jax.robots.planar_leg.base import planar_base
+
+__all__ = [
+    "HORIZON",
+    "HORIZON_FREE_BASE",
+    "SIGMA_FREE_BASE_JOINT",
+    "WEIGHTS",
+    "SETTINGS",
+    "default_horizon",
+    "default_sigma",
+    "default_weights",
+    "default_settings",
+    "default_governor",
+    "default_config",
+]
+
+#: The horizon [steps] where the base pitch is held (the seed's).
+HORIZON = 5
+#: The horizon [steps] on a free-pitch base (30 ms): braking the centre of mass before the
+#: sole's edge takes longer than 25 ms to pay off in the cost (``docs/tuning.md``).
+HORIZON_FREE_BASE = 6
+#: On a free-pitch base, the noise of the joint that carries the base (the hip), as a
+#: fraction of its torque limit: its torque swings the light torso, hinged at its centre of
+#: mass, directly, and at 0.05 its noise would rank the samples instead of what the knee and
+#: ankle do for the base and its balance.
+SIGMA_FREE_BASE_JOINT = 0.015
+
+#: The weight of each cost term of the family's tasks (names as their ``stage_cost`` returns
+#: them; the units make each weighted term dimensionless).
+WEIGHTS = {
+    "goal": 1.0e4,  # squared base position error [1/m^2] (pseudo-Huber beyond goal_delta)
+    "velocity": 2.0e3,  # squared error from the goal-seeking base velocity [s^2/m^2]
+    "accel": 500.0,  # horizontal CoM acceleration from -accel_gain (v_com - v*) [s^4/m^2]
+    "pitch": 1.0e3,  # squared base pitch [1/rad^2] (free-pitch base)
+    "pitch_rate": 1000.0,  # pitch rate from -pitch_gain * pitch [s^2/rad^2] (free-pitch base)
+    "zmp": 1000.0,  # ZMP outside the sole shrunk by zmp_margin (the seed: 1000)
+    "capture": 1000.0,  # capture point outside the sole shrunk by capture_margin
+    "unilateral": 1.0,  # squared normal-force shortfall below fz_min [1/N^2]
+    "friction": 1.0e4,  # squared excess of |ft|/fz over mu
+    "limits": 1.0e5,  # squared joint-limit violation inside limit_margin [1/rad^2]
+    "effort": 0.0,  # squared torque correction [1/(N m)^2]
+    "stop_press": 10.0,  # shortfall of a stopped joint's press into its stop [1/(N m)^2]
+    "terminal": 4.0,  # the tracking terms count (1 + this) times at the horizon's end
+}
+
+#: The shapes of the cost terms (traced, like the weights; see ``costs``).
+SETTINGS = {
+    "goal_delta": 0.02,  # beyond this the goal term grows linearly [m] (inf: quadratic)
+    "approach_gain": 4.0,  # gain of the goal-seeking velocity -k (p - goal) [1/s]
+    "max_speed": 0.15,  # cap of its norm [m/s]
+    "max_speed_x": float("inf"),  # cap of its horizontal part [m/s] (free-pitch base)
+    "pitch_gain": 4.0,  # gain of the pitch-seeking rate [1/s]
+    "accel_gain": 10.0,  # rate at which the CoM velocity is asked to follow v* [1/s]
+    "accel_deadband": 0.3,  # CoM acceleration errors below this cost nothing [m/s^2]
+    "fz_min": 15.0,  # normal force the foot must keep [N]
+    "mu": 0.6,  # friction the foot may use (below the plant's, for margin)
+    "zmp_margin": 0.01,  # distance the ZMP keeps from the sole's edges [m]
+    "capture_margin": 0.02,  # distance the capture point keeps from them [m]
+    "limit_margin": 0.05,  # distance the joints keep from their limits [rad]
+    "stop_margin": 3.0,  # torque a stopped joint presses into its stop beyond holding [N m]
+}
+
+
+def default_horizon(robot: Robot) -> int:
+    """:data:`HORIZON`, or :data:`HORIZON_FREE_BASE` on a free-pitch base."""
+    return HORIZON_FREE_BASE if planar_base(robot).free_pitch else HORIZON
+
+
+def default_sigma(robot: Robot) -> np.ndarray:
+    """The default noise ``(nu,)``.
+
+    ``SIGMA``, and :data:`SIGMA_FREE_BASE_JOINT` for the actuated joints attached to the
+    base body when its pitch is free.
+    """
+    sigma = np.full(robot.nu, SIGMA)
+    base = planar_base(robot)
+    if base.free_pitch:
+        m = robot.mj_model
+        base_body = int(m.jnt_bodyid[m.dof_jntid[base.pitch]])
+        for i, dof in enumerate(robot.actuated_dofs):
+            if int(m.body_parentid[m.jnt_bodyid[m.dof_jntid[dof]]]) == base_body:
+                sigma[i] = SIGMA_FREE_BASE_JOINT
+    return sigma
+
+
+def default_weights(robot: Robot) -> dict:
+    """The default cost weights: :data:`WEIGHTS`, changed on a free-pitch base.
+
+    There the capture-point weight is 5000: near the sole's edge braking needs the CoP
+    within the ZMP term's margin of the toe.
+    """
+    w = dict(WEIGHTS)
+    if planar_base(robot).free_pitch:
+        w["capture"] = 5000.0
+    return w
+
+
+def default_settings(robot: Robot) -> dict:
+    """The default cost settings: :data:`SETTINGS`, changed on a free-pitch base.
+
+    There the horizontal goal-seeking speed is capped at 0.025 m/s: the CoM comes to the
+    sole's edge slowly enough to be braked there.
+    """
+    s = dict(SETTINGS)
+    if planar_base(robot).free_pitch:
+        s["max_speed_x"] = 0.025
+    return s
+
+
+def default_governor(robot: Robot) -> bool:
+    """Whether the reference governor is on by default: where the base pitch is held.
+
+    On a free-pitch base it broke the goal above the leg (``docs/tuning.md``).
+    """
+    return not planar_base(robot).free_pitch
+
+
+def default_config(robot: Robot, **overrides) -> ControllerConfig:
+    """The family's :class:`mppi_jax.ControllerConfig` for ``robot`` (its horizon).
+
+    ``overrides`` set any field (``horizon=None`` keeps the default).
+    """
+    if overrides.get("horizon") is None:
+        overrides["horizon"] = default_horizon(robot)
+    return ControllerConfig(**overrides)
