@@ -319,7 +319,9 @@ def _control_cost(params: MPPIParams, mean: jax.Array, eps: jax.Array) -> jax.Ar
     """``gamma * lambda * sum_k mean_k^T Sigma^-1 eps_{n,k}`` for each sample, ``(N,)``."""
     inv_var = 1.0 / jnp.square(jnp.asarray(params.sigma, eps.dtype))
     quad = jnp.einsum("tu,ntu->n", mean * inv_var, eps)
-    return params.control_cost * params.temperature * quad
+    # Exactly 0 when gamma is 0, even where sigma^2 underflows and quad is not finite.
+    gamma = params.control_cost
+    return jnp.where(gamma > 0, gamma * params.temperature * quad, 0.0)
 
 
 def _weights(config: MPPIConfig, params: MPPIParams, step_costs, extra_cost=None):

@@ -64,7 +64,8 @@ def check_scalar(name: str, value, dtype, *, low=0.0, strict=False, allow_inf=Fa
     raw = np.asarray(value, dtype=float)
     if raw.shape != ():
         raise ValueError(f"{name}={value!r} must be a scalar; got shape {raw.shape}.")
-    cast = np.asarray(raw, dtype=dtype)
+    with np.errstate(over="ignore"):  # an overflow is reported below, by name
+        cast = np.asarray(raw, dtype=dtype)
     rel = ">" if strict else ">="
     what = f"finite and {rel} {low:g}" + (" (inf: no cap)" if allow_inf else "")
     finfo = np.finfo(dtype)
@@ -73,13 +74,13 @@ def check_scalar(name: str, value, dtype, *, low=0.0, strict=False, allow_inf=Fa
             f"{name}={value!r} must be {what}; in {np.dtype(dtype).name} (largest "
             f"{float(finfo.max):.3g}) it is {float(cast)!r}."
         )
-    if (cast <= low) if strict else (cast < low):
-        raise ValueError(f"{name}={value!r} must be {what}.")
-    if raw != 0 and cast == 0:
+    if raw > 0 and cast == 0:
         raise ValueError(
             f"{name}={value!r} underflows to 0 in {np.dtype(dtype).name} (smallest normal "
             f"{float(finfo.tiny):.3g}): use a larger value."
         )
+    if (cast <= low) if strict else (cast < low):
+        raise ValueError(f"{name}={value!r} must be {what}.")
     return cast
 
 

@@ -1,41 +1,63 @@
-"""The whole-body MPPI controller and the Eq 4 law: contract, validation, NaN handling."""
+"""The generic controller and the task seam: contract, validation, NaN handling, named terms."""
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from mppi_jax.control import pd_feedforward
-from mppi_jax.controller import ControllerConfig, make_controller, make_params, planar_base
-from mppi_jax.cost import CostWeights
+import mppi_jax as mj
+from mppi_jax import robots
+from mppi_jax.plant import PlantParams, eq4, make_plant_params
+from mppi_jax.robots import planar_leg
 
 
 @pytest.fixture(scope="module")
-def rail(robots):
-    robot = robots["planar_leg", "float32"]
-    ctrl = make_controller(robot, ControllerConfig())
-    base = ctrl.base
-    goal = (base.origin[0] + 0.03, base.origin[1] + robot.q0[base.z] - 0.03)
-    return robot, ctrl, ctrl.make_params(goal=goal)
+def rail():
+    setup = robots.build("planar_leg", "reach")  # shared with the task tests: one compile
+    robot, fam, ctrl = setup
+    params = ctrl.make_params(**fam.scenario_params("reach", fam.stance(robot)))
+    return robot, ctrl, params
 
 
 def test_planar_base(robots):
-    b = planar_base(robots["planar_leg", "float32"])
-    assert (b.x, b.z, b.pitch) == (0, 1, -1)
-    f = planar_base(robots["planar_leg_free", "float32"])
-    assert (f.x, f.z, f.pitch) == (0, 1, 2)
+    b = planar_leg.planar_base(robots["planar_leg", "float32"])
+    assert (b.x, b.z, b.pitch) == (0, 1, -1) and not b.free_pitch
+    f = planar_leg.planar_base(robots["planar_leg_free", "float32"])
+    assert (f.x, f.z, f.pitch) == (0, 1, 2) and f.free_pitch
     np.testing.assert_allclose(b.origin, (0.0, 0.66428), atol=1e-9)
 
 
-def test_eq4_law(robots):
+def test_eq4_law_numpy_and_jax(robots):
     robot = robots["planar_leg", "float32"]
-    q = jnp.asarray(robot.q0, jnp.float32)
-    q_des = q.at[2].add(0.1)
-    qd = jnp.zeros(robot.nv).at[3].set(2.0)
-    tau = pd_feedforward(robot, jnp.array([1.0, 2.0, 3.0]), q_des, q, qd, 10.0, 0.5)
-    np.testing.assert_allclose(tau, [1.0 + 10 * 0.1, 2.0 - 0.5 * 2.0, 3.0], rtol=1e-6)
-    big = pd_feedforward(robot, jnp.array([500.0, -500.0, 500.0]), q, q, qd * 0, 0.0, 0.0)
+    q = np.asarray(robot.q0, np.float32)
+    q_des = q.copy()
+    q_des[2] += 0.1
+    qd = np.zeros(robot.nv, np.float32)
+    qd[3] = 2.0
+    gains = PlantParams(kp=np.full(3, 10.0), kd=np.full(3, 0.5))
+    expect = [1.0 + 10 * 0.1, 2.0 - 0.5 * 2.0, 3.0]
+    tau_np = eq4(robot, np.array([1.0, 2.0, 3.0]), q_des, q, qd, gains)
+    assert isinstance(tau_np, np.ndarray)
+    np.testing.assert_allclose(tau_np, expect, rtol=1e-6)
+    tau_jx = jax.jit(lambda *a: eq4(robot, *a, gains))(
+        jnp.array([1.0, 2.0, 3.0]), jnp.asarray(q_des), jnp.asarray(q), jnp.asarray(qd)
+    )
+    np.testing.assert_allclose(tau_jx, expect, rtol=1e-6)
+    big = eq4(robot, np.array([500.0, -500.0, 500.0]), q, q, qd * 0, PlantParams(0.0, 0.0))
     np.testing.assert_allclose(big, [80.0, -80.0, 40.0])
+
+
+@pytest.mark.parametrize(
+    "kw, match",
+    [
+        (dict(kp=-1.0), "kp=-1.0"),
+        (dict(kd=(1.0, 2.0)), "kd=.*3 of them"),
+        (dict(kp=True), "not a bool"),
+    ],
+)
+def test_bad_plant_params(robots, kw, match):
+    with pytest.raises(ValueError, match=match):
+        make_plant_params(robots["planar_leg", "float32"], **kw)
 
 
 def test_step_contract(rail):
@@ -45,16 +67,28 @@ def test_step_contract(rail):
     qd = jnp.zeros(robot.nv, jnp.float32)
     out, state1 = ctrl.step(params, state, q, qd)
     size = ctrl.step._cache_size()
-    params2 = params._replace(goal=params.goal + 0.01, sigma=params.sigma * 2.0)
+    params2 = ctrl.make_params(goal=np.asarray(params.task.goal) + 0.01, sigma=0.1)
     out2, _ = ctrl.step(params2, state1, q + 0.001, qd)
     assert ctrl.step._cache_size() == size  # new values, no recompilation
     assert out2.tau_star.shape == (robot.nu,) and out2.tau_star.dtype == jnp.float32
     assert out.ok and np.all(np.isfinite(out.tau_star))
     assert np.all(np.abs(out.tau_star) <= robot.tau_limits[:, 1] + 1e-5)
     assert out.q_des.shape == (robot.nq,)
-    # Determinism: the same key gives the same command.
-    again, _ = ctrl.step(params, state, q, qd)
+    # The reach goal is inside the workspace: the governor's reference is about the goal (its
+    # two Gauss-Newton iterations a tick start from the measured pose).
+    np.testing.assert_allclose(out.reference, params.task.goal, atol=1e-3)
+    again, _ = ctrl.step(params, state, q, qd)  # the same key gives the same command
     np.testing.assert_array_equal(out.tau_star, again.tau_star)
+
+
+def test_step_checks_shapes(rail):
+    robot, ctrl, params = rail
+    state = ctrl.init(params, robot.q0, jax.random.key(0))
+    q, qd = np.asarray(robot.q0, np.float32), np.zeros(robot.nv, np.float32)
+    with pytest.raises(ValueError, match=r"q has shape \(1,\); planar_leg needs \(5,\)"):
+        ctrl.step(params, state, q[:1], qd)
+    with pytest.raises(ValueError, match=r"qd has shape \(\); planar_leg needs \(5,\)"):
+        ctrl.step(params, state, q, np.float32(0.0))
 
 
 def test_nan_state_gives_flagged_finite_command(rail):
@@ -69,10 +103,40 @@ def test_nan_state_gives_flagged_finite_command(rail):
     assert np.all(np.isfinite(state_bad.mppi.mean)) and np.all(np.isfinite(state_bad.last_q))
 
 
+def test_cost_is_the_weighted_sum_of_named_terms(rail):
+    """The controller's cost of a rollout is sum(weights[name] * term), term by term, and the
+    named terms of cost_terms add up to the MPPI cost of the same controls."""
+    robot, ctrl, params = rail
+    state = ctrl.init(params, robot.q0, jax.random.key(0))
+    q, qd = np.asarray(robot.q0, np.float32), np.zeros(robot.nv, np.float32)
+    u = 0.5 * jax.random.normal(jax.random.key(3), (ctrl.config.horizon, robot.nu))
+    terms = ctrl.cost_terms(params, state, q, qd, u)
+    assert {"goal", "velocity", "zmp", "unilateral", "friction", "limits"} <= set(terms)
+    assert "terminal (terminal)" in terms
+    for name, v in terms.items():
+        assert v.shape == (ctrl.config.horizon,) and np.all(np.isfinite(v)), name
+    # Doubling one weight doubles its term and nothing else.
+    w2 = {**{k: float(v) for k, v in params.task.weights.items()}, "goal": 2e4}
+    p2 = ctrl.make_params(goal=params.task.goal, weights=w2)
+    terms2 = ctrl.cost_terms(p2, state, q, qd, u)
+    np.testing.assert_allclose(terms2["goal"], 2 * terms["goal"], rtol=1e-6)
+    np.testing.assert_allclose(terms2["zmp"], terms["zmp"], rtol=1e-6)
+    # The MPPI cost of a rollout is the sum of its terms: a controller with one sample and
+    # no noise rolls out exactly the mean.
+    one = mj.make_controller(robot, ctrl.task, mj.ControllerConfig(num_samples=1))
+    p1 = one.make_params(goal=params.task.goal, sigma=1e-7)
+    s1 = one.init(p1, robot.q0, jax.random.key(0))
+    s1 = s1._replace(mppi=s1.mppi._replace(mean=jnp.asarray(u, jnp.float32)))
+    out, _ = one.step(p1, s1, q, qd)
+    total = sum(np.sum(np.asarray(v)) for v in one.cost_terms(p1, s1, q, qd, u).values())
+    np.testing.assert_allclose(out.best_cost, total, rtol=1e-4)
+
+
 def test_poster_variant_runs(robots):
+    """The poster's literal setting: per-step weights (its Eq 1), the ZMP indicator (Eq 2)."""
     robot = robots["planar_leg", "float32"]
-    cfg = ControllerConfig(num_samples=16, weighting="per_step", zmp_penalty="indicator")
-    ctrl = make_controller(robot, cfg)
+    task = planar_leg.goal_task(robot, zmp="indicator")
+    ctrl = mj.make_controller(robot, task, mj.ControllerConfig(num_samples=16, weighting="per_step"))
     p = ctrl.make_params(goal=(0.0, 0.64))
     state = ctrl.init(p, robot.q0, jax.random.key(2))
     out, _ = ctrl.step(p, state, jnp.asarray(robot.q0, jnp.float32), jnp.zeros(robot.nv))
@@ -86,15 +150,30 @@ def test_poster_variant_runs(robots):
         (dict(horizon=-1), "horizon=-1"),
         (dict(dt=0.0), "dt=0.0"),
         (dict(dt=float("nan")), "dt=nan"),
-        (dict(zmp_penalty="box"), "zmp_penalty='box'"),
         (dict(weighting="x"), "weighting='x'"),
-        (dict(stop_path="sometimes"), "stop_path='sometimes'"),
+        (dict(joint_stops="sometimes"), "joint_stops='sometimes'"),
         (dict(scan_unroll=0), "scan_unroll=0"),
+        (dict(sample_devices=0), "sample_devices=0"),
     ],
 )
 def test_bad_config(kwargs, match):
     with pytest.raises(ValueError, match=match):
-        ControllerConfig(**kwargs)
+        mj.ControllerConfig(**kwargs)
+
+
+def test_config_starts_no_backend():
+    """Building a config touches no device (XLA flags set afterwards still apply)."""
+    import subprocess
+    import sys
+
+    code = (
+        "import mppi_jax as mj; from jax._src import xla_bridge as xb; "
+        "mj.ControllerConfig(num_samples=8, sample_devices=None); "
+        "print(xb.backends_are_initialized())"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.strip().endswith("False")
 
 
 @pytest.mark.parametrize(
@@ -102,19 +181,22 @@ def test_bad_config(kwargs, match):
     [
         (dict(goal=(0.1, 0.2, 0.3)), r"shape \(2,\)"),
         (dict(goal=(np.nan, 0.6)), "finite base position"),
-        (dict(goal=(0.0, 0.6), sigma=0.0), "sigma=0.0"),
-        (dict(goal=(0.0, 0.6), sigma=-1.0), "sigma=-1.0"),
-        (dict(goal=(0.0, 0.6), sigma=float("inf")), "sigma=inf"),
+        (dict(goal=(0.0, 0.6), sigma=0.0), r"sigma\[0\]=0.0"),
+        (dict(goal=(0.0, 0.6), sigma=-1.0), r"sigma\[0\]=-1.0"),
+        (dict(goal=(0.0, 0.6), sigma=float("inf")), r"sigma\[0\]=inf"),
         (dict(goal=(0.0, 0.6), temperature=0.0), "temperature=0.0"),
-        (dict(goal=(0.0, 0.6), kp=-1.0), "kp=-1.0"),
-        (dict(goal=(0.0, 0.6), weights=CostWeights(max_speed_x=-1.0)), "max_speed_x=-1.0"),
-        (dict(goal=(0.0, 0.6), weights=CostWeights(zmp=float("nan"))), "zmp=nan"),
-        (dict(goal=(0.0, 0.6), weights=CostWeights(goal=float("inf"))), "goal=inf"),
+        (dict(goal=(0.0, 0.6), temperature=1e-46), "underflows to 0 in float32"),
+        (dict(goal=(0.0, 0.6), weights={"goal": 1e39}), "weight goal=1e\\+39 .* float32"),
+        (dict(goal=(0.0, 0.6), weights={"zmp": float("nan")}), "weight zmp=nan"),
+        (dict(goal=(0.0, 0.6), weights={"gaol": 1.0}), r"unknown cost weights \['gaol'\]"),
+        (dict(goal=(0.0, 0.6), settings={"max_speed_x": -1.0}), "max_speed_x=-1.0"),
+        (dict(goal=(0.0, 0.6), settings={"mu": True}), "mu=True must be a real number"),
+        (dict(goal=(0.0, 0.6), governor={"ref_speed": -1.0}), "ref_speed=-1.0"),
     ],
 )
-def test_bad_params(robots, kwargs, match):
+def test_bad_params(rail, kwargs, match):
     with pytest.raises(ValueError, match=match):
-        make_params(robots["planar_leg", "float32"], **kwargs)
+        rail[1].make_params(**kwargs)
 
 
 def test_init_rejects_bad_state(rail):
@@ -123,15 +205,18 @@ def test_init_rejects_bad_state(rail):
         ctrl.init(params, np.full(robot.nq, np.nan), jax.random.key(0))
 
 
-def test_stop_paths_agree(robots):
-    """stop_path="always" (the held-joint model every tick, no lax.cond: what the sweeps use)
+def test_joint_stop_paths_agree(robots):
+    """joint_stops="always" (the held-joint model every tick, no lax.cond: what the sweeps use)
     gives the default "branch" path's command, at the stance and with the knee on its stop."""
     robot = robots["planar_leg", "float32"]
+    task = planar_leg.goal_task(robot)
     q_stop = np.asarray(robot.q0, np.float32).copy()
     q_stop[3] = robot.mj_model.jnt_range[3, 0]  # the knee on its stop
     out = {}
     for path in ("branch", "always"):
-        ctrl = make_controller(robot, ControllerConfig(num_samples=16, stop_path=path))
+        ctrl = mj.make_controller(
+            robot, task, mj.ControllerConfig(num_samples=16, joint_stops=path)
+        )
         params = ctrl.make_params(goal=(0.0, 0.85))
         for name, q in (("stance", robot.q0), ("stop", q_stop)):
             state = ctrl.init(params, q, jax.random.PRNGKey(0))
@@ -140,3 +225,23 @@ def test_stop_paths_agree(robots):
     for name in ("stance", "stop"):
         for a, b in zip(out["branch", name], out["always", name]):
             np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-5)
+
+
+def test_add_terms(rail):
+    """A user's own term goes into an existing task: named, weighted, validated."""
+    robot, ctrl, params = rail
+
+    def speed(params, ref, step):
+        return jnp.sum(jnp.square(step.x.qd[:2]))
+
+    task = mj.add_terms(ctrl.task, {"speed": speed}, {"speed": 50.0})
+    p = task.make_params(goal=(0.03, 0.63))
+    assert float(p.weights["speed"]) == 50.0 and "goal" in p.weights
+    p = task.make_params(goal=(0.03, 0.63), weights={"speed": 5.0, "goal": 2e4})
+    assert float(p.weights["speed"]) == 5.0 and float(p.weights["goal"]) == 2e4
+    with pytest.raises(ValueError, match="weight speed=-1.0"):
+        task.make_params(goal=(0.03, 0.63), weights={"speed": -1.0})
+    with pytest.raises(ValueError, match="already cost terms"):
+        mj.add_terms(ctrl.task, {"goal": speed}, {"goal": 1.0}).make_params(goal=(0.0, 0.6))
+    with pytest.raises(ValueError, match="same terms"):
+        mj.add_terms(ctrl.task, {"speed": speed}, {})

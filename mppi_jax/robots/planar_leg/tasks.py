@@ -61,6 +61,7 @@ __all__ = [
     "leg_cost",
     "goal_task",
     "closest_point",
+    "goal_metrics",
 ]
 
 #: A reachable goal: the base within this of it [m] ...
@@ -264,11 +265,11 @@ def closest_point(robot: Robot, goal) -> np.ndarray:
     return _closest(robot, planar_base(robot), g)
 
 
-def goal_metrics(log, robot: Robot, base: PlanarBase, goal) -> dict:
+def goal_metrics(log, robot: Robot, goal) -> dict:
     """The goal task's metrics and success of one episode (see :func:`goal_task`)."""
     goal = np.asarray(goal, float)
     t = np.asarray(log.t, float)
-    pos = base_xz(base, np.asarray(log.q, float))
+    pos = np.asarray(log.position, float)  # the task's observe: the base (x, z)
     err = np.linalg.norm(pos - goal, axis=-1)
     closest = closest_point(robot, goal)
     dist_c = np.linalg.norm(pos - closest, axis=-1)
@@ -362,7 +363,7 @@ def goal_task(
         )
 
     def evaluate(log, params: GoalParams) -> dict:
-        return goal_metrics(log, robot, base, np.asarray(params.goal, float))
+        return goal_metrics(log, robot, np.asarray(params.goal, float))
 
     return Task(
         name="goal" + ("+governor" if gov is not None else ""),

@@ -40,6 +40,7 @@ __all__ = [
     "TrackParams",
     "path_at",
     "tracking_task",
+    "tracking_metrics",
 ]
 
 #: The number of step goals a path holds (static: the shape of ``PathParams.points``).
@@ -134,10 +135,9 @@ def _path(robot: Robot, points, times, radius, frequency) -> PathParams:
 
 def tracking_metrics(log, robot: Robot, path: PathParams) -> dict:
     """The tracking task's metrics and success of one episode (see :func:`tracking_task`)."""
-    base = planar_base(robot)
     host = PathParams(*(np.asarray(x, float) for x in path))
     t = np.asarray(log.t, float)
-    pos = base_xz(base, np.asarray(log.q, float))
+    pos = np.asarray(log.position, float)  # the task's observe: the base (x, z)
     ref, _ = path_at(host, t)
     err = np.linalg.norm(pos - ref, axis=-1)
     starts = host.times[np.isfinite(host.times)]
