@@ -11,6 +11,10 @@ ground plane, the centre of pressure (the ZMP on flat ground) lies at::
     x_zmp = -my / fz,   y_zmp = mx / fz
 
 in the foot frame (a normal load ``fz_i`` at ``x_i`` makes ``my = -sum x_i fz_i``).
+
+The support region is ``Robot.support``, a :class:`SupportRegion` of half-planes in that frame
+(:mod:`mppi_jax.support`, re-exported here): the sole interval ``[heel, toe]`` along the foot's
+x axis for the planar leg, or a polygon in the foot's x-y plane.
 """
 
 from __future__ import annotations
@@ -22,12 +26,20 @@ import jax.numpy as jnp
 
 from mppi_jax import linalg as la
 from mppi_jax.robot import Robot
+from mppi_jax.support import (
+    SupportRegion,
+    support_region_from_interval,
+    support_region_from_points,
+)
 
 __all__ = [
     "ContactQuantities",
     "SUPPORT_MARGIN",
+    "SupportRegion",
     "contact_quantities",
     "support_distance",
+    "support_region_from_interval",
+    "support_region_from_points",
     "wrench6",
 ]
 
@@ -49,8 +61,9 @@ class ContactQuantities(NamedTuple):
     Attributes:
       zmp_local: ZMP ``(x, y)`` in the first contact frame [m].
       zmp: ZMP in world coordinates ``(3,)`` [m].
-      support_distance: signed distance of the ZMP from the sole ``[heel, toe]`` along the
-        foot's x axis [m]: negative inside (its magnitude is the margin), positive outside.
+      support_distance: signed distance of the ZMP from the support region (see
+        :func:`support_distance`; for the planar sole ``[heel, toe]`` along the foot's x axis)
+        [m]: negative inside (its magnitude is the margin), positive outside.
       inside: ``fz > 0`` and the ZMP inside the sole.
       normal_force: ``fz`` in the foot frame [N]; positive pushes the foot up (contact holds).
       friction_ratio: ``|f_tangential| / fz``; the foot does not slip while it is at most mu.
@@ -83,9 +96,41 @@ def wrench6(robot: Robot, wrench: jax.Array) -> jax.Array:
 
 
 def support_distance(robot: Robot, x: jax.Array) -> jax.Array:
-    """Signed distance of a foot-frame x coordinate from the sole (negative inside) [m]."""
-    heel, toe = robot.sole
-    return jnp.maximum(heel - x, x - toe)
+    """Signed distance of a foot-frame point from the support region ``robot.support`` [m].
+
+    ``max_i(n_i . p - b_i)`` over the region's half-planes: negative inside (minus the
+    distance to the nearest edge), positive outside (there a lower bound of the Euclidean
+    distance, exact where the nearest point of the region is not a corner: enough to rank
+    samples). For the planar sole it is
+    ``max(heel - x, x - toe)``.
+
+    Args:
+      robot: the robot.
+      x: for a 1-D region (the sole along the foot's x axis) the x coordinate, any shape;
+        for a 2-D region the point ``(..., 2)`` in the foot's x-y plane.
+
+    Returns:
+      The signed distance, of ``x``'s shape (1-D region) or its leading shape (2-D).
+    """
+    region = robot.support
+    # Written out per half-plane in Python (the region is static), elementwise: a dot, gather
+    # or reduction would be a kernel of its own on a GPU in the rollout.
+    terms = []
+    for n, b in zip(region.normals.tolist(), region.offsets.tolist()):
+        if region.dim == 1:
+            # n = -1, 1 give heel - x and x - toe exactly (b = -heel, toe).
+            if n[0] == 1.0:
+                terms.append(x - b)
+            elif n[0] == -1.0:
+                terms.append(-b - x)
+            else:
+                terms.append(n[0] * x - b)
+        else:
+            terms.append(n[0] * x[..., 0] + n[1] * x[..., 1] - b)
+    out = terms[0]
+    for t in terms[1:]:
+        out = jnp.maximum(out, t)
+    return out
 
 
 def contact_quantities(
@@ -122,7 +167,7 @@ def contact_quantities(
     fz_safe = jnp.maximum(fz, FZ_MIN)
     zmp_local = jnp.stack([-m_l[1] / fz_safe, m_l[0] / fz_safe])
     zmp = p0 + la.matmul(R0, jnp.concatenate([zmp_local, jnp.zeros(1, zmp_local.dtype)]))
-    dist = support_distance(robot, zmp_local[0])
+    dist = support_distance(robot, zmp_local[0] if robot.support.dim == 1 else zmp_local)
     return ContactQuantities(
         zmp_local=zmp_local,
         zmp=zmp,

@@ -1,9 +1,11 @@
 """Robot description: an MJCF model plus the static facts the whole-body dynamics needs.
 
 A :class:`Robot` is immutable. Its only traced content is the ``mjx.Model`` and a template
-``mjx.Data``; every index, the actuation matrix and the support region are static Python /
+``mjx.Data``; every index, the actuation matrix, the support region and the dynamics' backend
+options (``terms``, ``linalg``, ``jcdot``: :mod:`mppi_jax.dynamics.options`) are static Python /
 NumPy values fixed at load time. It is a JAX pytree, so it can be passed to jitted functions
-as an ordinary argument; passing the same ``Robot`` again does not recompile.
+as an ordinary argument; passing the same ``Robot`` again does not recompile, and a robot
+with other options (:meth:`Robot.with_options`) compiles anew.
 """
 
 from __future__ import annotations
@@ -18,6 +20,10 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 from mujoco import mjx
+
+from mppi_jax.dynamics.options import resolve_options
+from mppi_jax.dynamics.planar import PlanarTree
+from mppi_jax.support import SupportRegion, support_region_from_interval
 
 __all__ = ["Robot", "load_robot", "model_path", "MODELS"]
 
@@ -71,9 +77,14 @@ class Robot:
       name: the model's name.
       nq, nv, nu: sizes of the position, velocity and actuation vectors.
       base_dofs: dof indices that no actuator drives (the floating base).
-      actuated_dofs: dof index driven by each actuator, in actuator order.
+      actuated_dofs: dof index (into ``qd``) driven by each actuator, in actuator order.
+      actuated_qpos: position address (into ``q``) of each actuator's joint, in actuator
+        order. Equal to ``actuated_dofs`` for hinges and slides (``nq == nv``), named apart so
+        that position and velocity indices are not confused.
       B: actuation selection matrix, shape ``(nv, nu)``: generalized force = ``B @ tau``.
       tau_limits: ``(nu, 2)`` lower/upper actuator torque [N m].
+      dof_range: ``(nv, 2)`` lower/upper joint limit of each dof [m, rad]: ``-inf, inf``
+        where its joint is not limited (MuJoCo's ``jnt_limited`` and ``jnt_range``).
       contact_sites: site ids of the contact frames, in order.
       contact_rows: for each contact site, the rows of its 6-row wrench (see ``WRENCH_ROWS``)
         that are constrained. The stacked contact Jacobian ``Jc`` has ``nc = sum(len(rows))`` rows.
@@ -81,8 +92,16 @@ class Robot:
         uses a pseudo-inverse instead of a Cholesky factorisation of ``Jc M^-1 Jc^T``.
       sole: ``(heel, toe)``: the support region along the first contact frame's x axis [m],
         relative to its origin.
+      support: the support region as half-planes in the first contact frame
+        (:class:`mppi_jax.support.SupportRegion`; from the sole, ``d = 1``).
       q0: keyframe position, shape ``(nq,)``.
       has_passive: whether the model has joint springs or dampers (static switch).
+      terms: where the dynamics gets its rigid-body terms: ``"planar"`` (closed forms) or
+        ``"mjx"``.
+      linalg: how the small solves of Eq 3 run: ``"unrolled"`` or ``"lapack"``.
+      jcdot: how the MJX path gets ``Jcdot qd``: ``"analytic"`` or ``"jvp"``.
+      planar_tree: the planar tree's static description where ``terms == "planar"``, else
+        None (built once at load, not at every trace).
     """
 
     mj_model: mujoco.MjModel
@@ -94,14 +113,21 @@ class Robot:
     nu: int
     base_dofs: tuple[int, ...]
     actuated_dofs: tuple[int, ...]
+    actuated_qpos: tuple[int, ...]
     B: np.ndarray
     tau_limits: np.ndarray
+    dof_range: np.ndarray
     contact_sites: tuple[int, ...]
     contact_rows: tuple[tuple[int, ...], ...]
     contact_full_rank: bool
     sole: tuple[float, float]
+    support: SupportRegion
     q0: np.ndarray
     has_passive: bool
+    terms: str
+    linalg: str
+    jcdot: str
+    planar_tree: PlanarTree | None
 
     @property
     def nc(self) -> int:
@@ -113,12 +139,46 @@ class Robot:
         """Floating dtype of the MJX model's arrays (float32, or float64 under x64)."""
         return self.data0.qpos.dtype
 
+    def with_options(
+        self,
+        *,
+        terms: str | None = None,
+        linalg: str | None = None,
+        jcdot: str | None = None,
+    ) -> Robot:
+        """The same robot with other dynamics backend options (no reload).
+
+        The new robot shares this one's MuJoCo and MJX models but has its own static half,
+        so jitted functions compile anew for it.
+
+        Args:
+          terms: ``"auto"``, ``"planar"`` or ``"mjx"``; None keeps this robot's.
+          linalg: ``"unrolled"`` or ``"lapack"``; None keeps this robot's.
+          jcdot: ``"analytic"`` or ``"jvp"``; None keeps this robot's.
+
+        Returns:
+          The new :class:`Robot`.
+
+        Raises:
+          ValueError: as :func:`load_robot` for the same options.
+        """
+        terms, linalg, jcdot, tree = resolve_options(
+            self.mj_model,
+            self.contact_sites,
+            self.terms if terms is None else terms,
+            self.linalg if linalg is None else linalg,
+            self.jcdot if jcdot is None else jcdot,
+            name=self.name,
+        )
+        return dataclasses.replace(self, terms=terms, linalg=linalg, jcdot=jcdot, planar_tree=tree)
+
     def __repr__(self) -> str:
         rows = [tuple(WRENCH_ROWS[i] for i in r) for r in self.contact_rows]
         return (
             f"Robot({self.name!r}, nq={self.nq}, nv={self.nv}, nu={self.nu}, "
             f"base_dofs={self.base_dofs}, contact_rows={rows}, sole={self.sole}, "
-            f"dtype={self.dtype})"
+            f"dtype={self.dtype}, terms={self.terms!r}, linalg={self.linalg!r}, "
+            f"jcdot={self.jcdot!r})"
         )
 
 
@@ -177,11 +237,13 @@ def _site_jacobian(m: mujoco.MjModel, d: mujoco.MjData, sid: int) -> np.ndarray:
     return np.vstack([jacp, jacr])
 
 
-def _validate_actuators(m: mujoco.MjModel) -> tuple[np.ndarray, tuple[int, ...], np.ndarray]:
+def _validate_actuators(
+    m: mujoco.MjModel,
+) -> tuple[np.ndarray, tuple[int, ...], tuple[int, ...], np.ndarray]:
     if m.nu == 0:
         raise ValueError("model has no actuators: add <motor joint=.../> for each leg joint.")
     B = np.zeros((m.nv, m.nu))
-    dofs = []
+    dofs, qpos = [], []
     for i in range(m.nu):
         a = m.actuator(i)
         name = a.name or f"actuator {i}"
@@ -205,6 +267,7 @@ def _validate_actuators(m: mujoco.MjModel) -> tuple[np.ndarray, tuple[int, ...],
         if dof in dofs:
             raise ValueError(f"{name}: joint {m.joint(j).name!r} is driven by two actuators.")
         dofs.append(dof)
+        qpos.append(int(m.jnt_qposadr[j]))
         B[dof, i] = a.gear[0] * a.gainprm[0]
     lim = np.full((m.nu, 2), [-np.inf, np.inf])
     for i in range(m.nu):
@@ -212,7 +275,19 @@ def _validate_actuators(m: mujoco.MjModel) -> tuple[np.ndarray, tuple[int, ...],
             lim[i] = m.actuator_ctrlrange[i] * m.actuator_gear[i, 0]
         if m.actuator_forcelimited[i]:
             lim[i] = np.clip(lim[i], *m.actuator_forcerange[i])
-    return B, tuple(dofs), lim
+    return B, tuple(dofs), tuple(qpos), lim
+
+
+def _dof_range(m: mujoco.MjModel) -> np.ndarray:
+    """``(nv, 2)`` joint limits per dof, ``-inf, inf`` where the joint is not limited."""
+    jnt = m.dof_jntid
+    lim = m.jnt_limited[jnt].astype(bool)
+    out = np.stack(
+        [np.where(lim, m.jnt_range[jnt, 0], -np.inf), np.where(lim, m.jnt_range[jnt, 1], np.inf)],
+        axis=1,
+    )
+    out.setflags(write=False)
+    return out
 
 
 def load_robot(
@@ -222,6 +297,9 @@ def load_robot(
     support_sites: tuple[str, str] = ("heel", "toe"),
     contact_rows: Sequence[Sequence[str]] | None = None,
     keyframe: str | int = "stance",
+    terms: str = "auto",
+    linalg: str = "unrolled",
+    jcdot: str = "analytic",
 ) -> Robot:
     """Loads an MJCF model into a validated, immutable :class:`Robot`.
 
@@ -237,13 +315,21 @@ def load_robot(
         constrained. By default the rows whose Jacobian is not identically zero (for a planar
         leg: fx, fz, my), found at several random configurations.
       keyframe: the stance keyframe (name or index) that gives ``q0``.
+      terms: where the dynamics gets ``M``, ``h``, ``Jc``, ``Jcdot qd`` and the contact frames:
+        ``"planar"`` (closed forms; planar trees only), ``"mjx"``, or ``"auto"``: ``"planar"``
+        where the model is a planar tree, else ``"mjx"``. See :mod:`mppi_jax.dynamics.options`.
+      linalg: ``"unrolled"`` (written-out Cholesky) or ``"lapack"`` (``jax.scipy.linalg``).
+      jcdot: ``"analytic"`` (MJX's ``jac_dot``; falls back to ``"jvp"`` with a warning where
+        this MJX lacks it) or ``"jvp"``. Used on the MJX path only.
 
     Returns:
       The robot.
 
     Raises:
       ValueError: if the model lacks actuators, the contact or support sites, the keyframe,
-        or has joints the dynamics does not support; the message names what is missing.
+        or has joints the dynamics does not support; the message names what is missing. Also
+        on an unknown option (the message names the choices) and on ``terms="planar"`` for a
+        model that is not a planar tree (it says why not).
     """
     path = model_path(str(path))
     m = mujoco.MjModel.from_xml_path(str(path))
@@ -256,7 +342,7 @@ def load_robot(
                 "hinge and slide joints only (nq == nv); build the floating base from slides "
                 "and hinges."
             )
-    B, actuated, lim = _validate_actuators(m)
+    B, actuated, actuated_qpos, lim = _validate_actuators(m)
     base = tuple(i for i in range(m.nv) if i not in actuated)
     if not base:
         raise ValueError("model has no unactuated (floating-base) dofs: it is not a legged robot.")
@@ -319,6 +405,7 @@ def load_robot(
     )
     if np.any(m.dof_frictionloss):
         raise ValueError("dof frictionloss is not supported by the rigid contact dynamics.")
+    terms, linalg, jcdot, tree = resolve_options(m, sites, terms, linalg, jcdot, name=name)
 
     # MJX's default device is jax.devices()[0], which under jax.distributed belongs to process
     # 0; every process puts its robot on its own first device.
@@ -336,12 +423,19 @@ def load_robot(
         nu=m.nu,
         base_dofs=base,
         actuated_dofs=actuated,
+        actuated_qpos=actuated_qpos,
         B=B,
         tau_limits=lim,
+        dof_range=_dof_range(m),
         contact_sites=sites,
         contact_rows=rows,
         contact_full_rank=full_rank,
         sole=(xs[0], xs[1]),
+        support=support_region_from_interval(xs[0], xs[1]),
         q0=q0,
         has_passive=has_passive,
+        terms=terms,
+        linalg=linalg,
+        jcdot=jcdot,
+        planar_tree=tree,
     )

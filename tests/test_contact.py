@@ -1,10 +1,18 @@
 """ZMP, support region and friction from a wrench, against hand-computed cases."""
 
+import dataclasses
+
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
 import mppi_jax as mj
+from mppi_jax.contact import (
+    SupportRegion,
+    support_region_from_interval,
+    support_region_from_points,
+)
 
 FLAT = ((jnp.array([0.3, 0.0, 0.0]), jnp.eye(3)),)
 
@@ -68,3 +76,88 @@ def test_support_distance(robot):
 def test_bad_wrench_shape(robot):
     with pytest.raises(ValueError, match=r"wrench has shape \(2,\)"):
         mj.contact_quantities(robot, jnp.zeros(2), FLAT)
+
+
+def _old_support_distance(robot, x):
+    """The formula before the support region was a set of half-planes."""
+    heel, toe = robot.sole
+    return jnp.maximum(heel - x, x - toe)
+
+
+@pytest.mark.parametrize("dtype", ["float32", "float64"])
+def test_interval_region_is_the_old_formula_bit_for_bit(robots, dtype):
+    robot = robots["planar_leg", dtype]
+    assert robot.support.dim == 1 and robot.support.normals.shape == (2, 1)
+    rng = np.random.default_rng(0)
+    with jax.enable_x64(dtype == "float64"):
+        x = jnp.asarray(rng.uniform(-0.5, 0.5, 1000), dtype)
+        x = jnp.concatenate([x, jnp.asarray(robot.sole, dtype)])  # the ends themselves
+        got = np.asarray(jax.jit(lambda x: mj.support_distance(robot, x))(x))
+        ref = np.asarray(jax.jit(lambda x: _old_support_distance(robot, x))(x))
+        eager = np.asarray(mj.support_distance(robot, x))
+    assert got.dtype == np.dtype(dtype)
+    np.testing.assert_array_equal(got.view(np.uint8), ref.view(np.uint8))
+    np.testing.assert_array_equal(eager.view(np.uint8), ref.view(np.uint8))
+
+
+def test_interval_region_keeps_the_hot_path_elementwise(robot):
+    """No dot, gather or reduction in the traced distance (each a kernel on a GPU)."""
+    jaxpr = str(jax.make_jaxpr(lambda x: mj.support_distance(robot, x))(jnp.zeros(7)))
+    for prim in ("dot_general", "gather", "reduce_max", "reduce_sum"):
+        assert prim not in jaxpr, (prim, jaxpr)
+
+
+def test_square_polygon_signed_distances(robot):
+    square = support_region_from_points([(-1, -1), (1, -1), (1, 1), (-1, 1)])
+    assert square.dim == 2 and square.normals.shape == (4, 2)
+    r = dataclasses.replace(robot, support=square)
+    p = jnp.array(
+        [
+            [0.0, 0.0],  # centre: 1 from every edge
+            [0.5, 0.0],  # 0.5 from the right edge
+            [0.0, -0.75],  # 0.25 from the bottom edge
+            [1.0, 0.3],  # on the right edge
+            [1.5, 0.0],  # 0.5 outside the right edge
+            [-1.0, 3.0],  # 2 above the top edge, on the left edge's line
+            [2.0, 2.0],  # past a corner: max(1, 1) = 1 <= the distance sqrt(2)
+        ]
+    )
+    np.testing.assert_allclose(
+        mj.support_distance(r, p), [-1.0, -0.5, -0.25, 0.0, 0.5, 2.0, 1.0], atol=1e-7
+    )
+    # A batch of points keeps its leading shape; the contact quantities use the 2-D ZMP.
+    assert mj.support_distance(r, jnp.zeros((3, 4, 2))).shape == (3, 4)
+    cq = mj.contact_quantities(r, jnp.array([0.0, 100.0, -10.0]), FLAT)  # ZMP (0.1, 0)
+    np.testing.assert_allclose(cq.support_distance, -0.9, atol=1e-6)
+    assert cq.inside
+
+
+def test_hull_drops_interior_and_collinear_points():
+    corners = np.array([(-0.05, -0.04), (0.15, -0.04), (0.15, 0.04), (-0.05, 0.04)])
+    extra = np.array([(0.0, 0.0), (0.05, 0.01), (0.15, 0.0), (0.05, -0.04), (0.15, 0.04)])
+    region = support_region_from_points(np.concatenate([extra, corners]))
+    assert region.normals.shape == (4, 2)  # only the four edges of the rectangle
+    ref = support_region_from_points(corners)
+    # Same half-planes (order: counter-clockwise from the lowest-x, lowest-y corner).
+    np.testing.assert_allclose(region.normals, ref.normals, atol=1e-12)
+    np.testing.assert_allclose(region.offsets, ref.offsets, atol=1e-12)
+    np.testing.assert_allclose(
+        sorted(region.offsets.tolist()), [0.04, 0.04, 0.05, 0.15], atol=1e-12
+    )
+    # Every input point is inside or on the boundary.
+    pts = np.concatenate([extra, corners])
+    assert np.all(pts @ region.normals.T - region.offsets <= 1e-12)
+
+
+def test_support_region_errors():
+    with pytest.raises(ValueError, match="on one line"):
+        support_region_from_points([(0, 0), (1, 1), (2, 2), (0.5, 0.5)])
+    with pytest.raises(ValueError, match=r"points has shape \(2, 2\)"):
+        support_region_from_points([(0, 0), (1, 1)])
+    with pytest.raises(ValueError, match="heel < toe"):
+        support_region_from_interval(0.1, -0.1)
+    with pytest.raises(ValueError, match="unit vectors"):
+        SupportRegion(normals=np.array([[2.0], [1.0]]), offsets=np.array([0.0, 1.0]))
+    region = support_region_from_interval(-0.05, 0.15)
+    np.testing.assert_array_equal(region.normals, [[-1.0], [1.0]])
+    np.testing.assert_array_equal(region.offsets, [0.05, 0.15])

@@ -10,6 +10,7 @@ Tolerances (relative to the largest entry of the quantity compared):
   - MuJoCo weld: see test_matches_mujoco_weld.
 """
 
+import contextlib
 import functools
 
 import jax
@@ -20,7 +21,7 @@ import pytest
 from conftest import DTYPES, MODELS, random_states
 
 import mppi_jax as mj
-from mppi_jax.dynamics import _rigid_body_terms
+from mppi_jax.dynamics import com_and_frames, mjx_terms
 
 N_STATES = 20
 TERMS_RTOL = {"float32": 1e-5, "float64": 1e-10}
@@ -63,6 +64,22 @@ def _rel(a, b):
     return np.max(np.abs(a - b)) / max(np.max(np.abs(b)), 1e-12)
 
 
+@contextlib.contextmanager
+def _backend_compiles():
+    """Counts XLA compilations inside the block (JAX's public monitoring events)."""
+    n = [0]
+
+    def listener(event, duration, **_):
+        if event == "/jax/core/compile/backend_compile_duration":
+            n[0] += 1
+
+    jax.monitoring.register_event_duration_secs_listener(listener)
+    try:
+        yield n
+    finally:
+        jax.monitoring.unregister_event_duration_listener(listener)
+
+
 @pytest.mark.parametrize("dtype", DTYPES)
 @pytest.mark.parametrize("name", MODELS)
 def test_terms_match_mujoco(robots, name, dtype):
@@ -94,16 +111,19 @@ def test_jcdot_matches_finite_difference(robots, name):
 def test_jcdot_methods_agree(robots, name):
     """The analytic Jcdot qd (MJX's jac_dot) and the jvp of q -> Jc(q) qd agree to rounding,
     and so do the two ways of getting the CoM velocity (cvel sum vs the jvp of the CoM)."""
-    from mppi_jax.dynamics import _position_data, _terms_and_data
-
     robot = robots[name, "float64"]
+    analytic = robot.with_options(jcdot="analytic")
+    by_jvp = robot.with_options(jcdot="jvp")
+    assert (analytic.jcdot, by_jvp.jcdot) == ("analytic", "jvp")
     q, qd, _ = random_states(robot, 5, seed=8)
     with jax.enable_x64(True):
 
         def both(q, qd):
-            a = _terms_and_data(robot, q, qd, "analytic")[0]
-            b = _terms_and_data(robot, q, qd, "jvp")[0]
-            _, com_vel = jax.jvp(lambda x: _position_data(robot, x).subtree_com[0], (q,), (qd,))
+            a = mjx_terms.terms_and_data(analytic, q, qd)[0]
+            b = mjx_terms.terms_and_data(by_jvp, q, qd)[0]
+            _, com_vel = jax.jvp(
+                lambda x: mjx_terms.position_data(analytic, x).subtree_com[0], (q,), (qd,)
+            )
             return a.Jcdot_qd, b.Jcdot_qd, a.com_vel, com_vel
 
         a, b, va, vb = map(np.asarray, jax.jit(jax.vmap(both))(jnp.asarray(q), jnp.asarray(qd)))
@@ -350,17 +370,40 @@ def test_jit_vmap_no_recompile(robots):
     assert f._cache_size() == size
     assert out1[1].qdd.shape == (4, robot.nv) and out1[1].qdd.dtype == jnp.float32
     assert out1[1].wrench.shape == (4, robot.nc)
-    # The unbatched public function also compiles once for new values.
-    from mppi_jax.dynamics import _contact_dynamics
-
+    # The unbatched public functions also compile once for new values.
     mj.contact_dynamics(robot, q[0], qd[0], tau[0])
-    size = _contact_dynamics._cache_size()
-    mj.contact_dynamics(robot, q[1], qd[1], tau[1])
-    assert _contact_dynamics._cache_size() == size
-    s = _rigid_body_terms._cache_size()
-    mj.rigid_body_terms(robot, q[1], qd[1])
-    mj.rigid_body_terms(robot, q[2], qd[2])
-    assert _rigid_body_terms._cache_size() <= s + 1
+    with _backend_compiles() as n:
+        mj.contact_dynamics(robot, q[1], qd[1], tau[1])
+    assert n[0] == 0
+    with _backend_compiles() as n:
+        mj.rigid_body_terms(robot, q[1], qd[1])
+        mj.rigid_body_terms(robot, q[2], qd[2])
+    assert n[0] <= 1
+    # The counter does see a compilation: a robot with other options compiles anew.
+    with _backend_compiles() as n:
+        mj.contact_dynamics(robot.with_options(linalg="lapack"), q[1], qd[1], tau[1])
+    assert n[0] >= 1
+
+
+@pytest.mark.parametrize("terms", ["planar", "mjx"])
+def test_com_and_frames_match_mujoco(robots, terms):
+    """The public CoM and contact frames, jitted, on either backend, against MuJoCo C; the
+    shape check works on tracers."""
+    robot = robots["planar_leg_free", "float64"].with_options(terms=terms)
+    q, _, _ = random_states(robot, 3, seed=12)
+    m, d = robot.mj_model, mujoco.MjData(robot.mj_model)
+    with jax.enable_x64(True):
+        f = jax.jit(lambda q: com_and_frames(robot, q))
+        for i in range(3):
+            com, frames = jax.tree.map(np.asarray, f(jnp.asarray(q[i])))
+            d.qpos[:] = q[i]
+            mujoco.mj_forward(m, d)
+            assert _rel(com, d.subtree_com[0]) < TERMS_RTOL["float64"]
+            for s, (p, R) in zip(robot.contact_sites, frames):
+                assert _rel(p, d.site_xpos[s]) < TERMS_RTOL["float64"]
+                assert _rel(R.reshape(3, 3), d.site_xmat[s].reshape(3, 3)) < TERMS_RTOL["float64"]
+        with pytest.raises(ValueError, match=r"q has shape \(4,\)"):
+            jax.jit(lambda q: com_and_frames(robot, q))(jnp.zeros(4))
 
 
 def test_bad_input(robots):
@@ -389,15 +432,13 @@ def test_nan_under_jit_is_flagged(robots):
 
 
 @pytest.mark.parametrize("model", ["planar_leg", "planar_leg_free"])
-def test_unrolled_and_lapack_solves_agree(model, monkeypatch):
+def test_unrolled_and_lapack_solves_agree(model):
     """The unrolled Cholesky path (default) and jax.scipy.linalg's give the same Eq 3
     accelerations and wrenches to rounding, with and without a held dof (float64)."""
-    from mppi_jax import dynamics
-
     with jax.enable_x64(True):
         fast = mj.load_robot(model)
-        monkeypatch.setattr(dynamics, "LINALG", "lapack")
-        slow = mj.load_robot(model)  # its own trace, under the LAPACK setting
+        slow = mj.load_robot(model, linalg="lapack")
+        assert (fast.linalg, slow.linalg) == ("unrolled", "lapack")
         q, qd, tau = map(jnp.asarray, random_states(fast, 6, seed=3))
         held = jnp.zeros(fast.nv).at[fast.actuated_dofs[1]].set(1.0)
 
@@ -410,7 +451,6 @@ def test_unrolled_and_lapack_solves_agree(model, monkeypatch):
             return [np.asarray(x) for x in jax.jit(jax.vmap(one))(q, qd, tau)]
 
         ref = f(slow)
-        monkeypatch.setattr(dynamics, "LINALG", "unrolled")
         got = f(fast)
     for g, r in zip(got, ref):
         assert _rel(g, r) < 1e-9

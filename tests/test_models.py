@@ -2,6 +2,7 @@
 
 import math
 
+import jax
 import mujoco
 import numpy as np
 import pytest
@@ -88,3 +89,72 @@ def test_missing_parts_are_named(tmp_path):
         mj.load_robot("no_such_robot")
     with pytest.raises(ValueError, match="choose from"):
         mj.load_robot("planar_leg", contact_rows=(("fq",),))
+
+
+@pytest.mark.parametrize("name", MODELS)
+def test_static_facts_for_other_modules(robots, name):
+    robot = robots[name, "float32"]
+    m = robot.mj_model
+    # dof_range: the formula three modules computed themselves, per dof.
+    jnt = m.dof_jntid
+    lo = np.where(m.jnt_limited[jnt], m.jnt_range[jnt, 0], -np.inf)
+    hi = np.where(m.jnt_limited[jnt], m.jnt_range[jnt, 1], np.inf)
+    assert robot.dof_range.shape == (robot.nv, 2)
+    np.testing.assert_array_equal(robot.dof_range, np.stack([lo, hi], axis=1))
+    assert np.all(np.isinf(robot.dof_range[list(robot.base_dofs[:2])]))  # the base slides
+    np.testing.assert_array_equal(robot.dof_range[robot.nv - 2], m.joint("knee").range)
+    # actuated_qpos: the position address of each actuator's joint, in actuator order.
+    for i, a in enumerate(robot.actuated_qpos):
+        assert a == m.jnt_qposadr[m.actuator(i).trnid[0]]
+    assert robot.actuated_qpos == robot.actuated_dofs  # hinges and slides: nq == nv
+    # The support region is the sole as two half-lines.
+    heel, toe = robot.sole
+    np.testing.assert_array_equal(robot.support.normals, [[-1.0], [1.0]])
+    np.testing.assert_array_equal(robot.support.offsets, [-heel, toe])
+
+
+def test_backend_options(robots):
+    robot = robots["planar_leg", "float32"]
+    assert (robot.terms, robot.linalg, robot.jcdot) == ("planar", "unrolled", "analytic")
+    assert robot.planar_tree is not None
+    assert "terms='planar', linalg='unrolled', jcdot='analytic'" in repr(robot)
+    other = robot.with_options(terms="mjx", linalg="lapack", jcdot="jvp")
+    assert (other.terms, other.linalg, other.jcdot) == ("mjx", "lapack", "jvp")
+    assert other.planar_tree is None
+    # Shares the loaded models; only the static half differs, so jit sees a new robot.
+    assert other.mj_model is robot.mj_model and other.model is robot.model
+    assert other.data0 is robot.data0
+    assert jax.tree_util.tree_structure(other) != jax.tree_util.tree_structure(robot)
+    assert jax.tree_util.tree_structure(robot) == jax.tree_util.tree_structure(robot)
+    # Unflattening keeps the options.
+    leaves, tree = jax.tree_util.tree_flatten(other)
+    again = jax.tree_util.tree_unflatten(tree, leaves)
+    assert (again.terms, again.linalg, again.jcdot) == ("mjx", "lapack", "jvp")
+    # None keeps an option; "auto" resolves again.
+    assert robot.with_options(linalg="lapack").terms == "planar"
+    assert other.with_options(terms="auto").terms == "planar"
+    assert other.with_options(terms="auto").planar_tree is not None
+    for bad, msg in (
+        ({"terms": "closed"}, r"terms='closed' is not an option: choose from \('auto'"),
+        ({"linalg": "cholesky"}, r"linalg='cholesky'.*\('unrolled', 'lapack'\)"),
+        ({"jcdot": "fd"}, r"jcdot='fd'.*\('analytic', 'jvp'\)"),
+    ):
+        with pytest.raises(ValueError, match=msg):
+            robot.with_options(**bad)
+        with pytest.raises(ValueError, match=msg):
+            mj.load_robot("planar_leg", **bad)
+    loaded = mj.load_robot("planar_leg", terms="mjx", linalg="lapack", jcdot="jvp")
+    assert (loaded.terms, loaded.linalg, loaded.jcdot) == ("mjx", "lapack", "jvp")
+
+
+def test_jcdot_falls_back_where_mjx_lacks_jac_dot(robots, monkeypatch):
+    """Where this MJX has no jac_dot, "analytic" becomes "jvp" with a warning that says why."""
+    from mppi_jax.dynamics import mjx_terms
+
+    monkeypatch.setattr(mjx_terms, "ANALYTIC_JCDOT_MISSING", "no jac_dot in this MJX")
+    robot = robots["planar_leg", "float32"]
+    with pytest.warns(UserWarning, match="jcdot='analytic' is unavailable: no jac_dot in this"):
+        other = robot.with_options(jcdot="analytic")
+    assert other.jcdot == "jvp"
+    with pytest.warns(UserWarning, match="using jcdot='jvp'"):
+        assert mj.load_robot("planar_leg").jcdot == "jvp"

@@ -1,4 +1,4 @@
-"""The closed-form planar-tree terms (mppi_jax.planar) against MJX and MuJoCo's C engine.
+"""The closed-form planar-tree terms (mppi_jax.dynamics.planar) against MJX and MuJoCo's C engine.
 
 Tolerances, relative to the largest entry of the quantity compared:
   - planar vs MJX (the same quantities by two codes): float64 1e-12, float32 1e-5;
@@ -21,7 +21,7 @@ import pytest
 from conftest import DTYPES, MODELS, random_states
 
 import mppi_jax as mj
-from mppi_jax import dynamics, planar
+from mppi_jax.dynamics import mjx_terms, planar
 from mppi_jax.robot import model_path
 
 TO_MJX_RTOL = {"float32": 1e-5, "float64": 1e-12}
@@ -39,8 +39,7 @@ def _both(robot):
 
     def f(q, qd):
         p = planar.terms_and_frames(robot, q, qd)
-        t, d = dynamics._terms_and_data(robot, q, qd)
-        return p, (t, tuple((d.site_xpos[s], d.site_xmat[s]) for s in robot.contact_sites))
+        return p, mjx_terms.terms_and_frames(robot, q, qd)
 
     return jax.jit(jax.vmap(f))
 
@@ -114,7 +113,7 @@ def test_planar_features_match_mujoco_c(tmp_path):
     with jax.enable_x64(True):
         robot = mj.load_robot(path, keyframe=0)
         assert planar.why_not_planar(robot.mj_model, robot.contact_sites) == []
-        assert dynamics._planar_path(robot)
+        assert robot.terms == "planar" and robot.planar_tree is not None
         f = jax.jit(lambda q, qd: planar.terms_and_frames(robot, q, qd))
         m = robot.mj_model
         d = mujoco.MjData(m)
@@ -159,9 +158,14 @@ def test_non_planar_model_falls_back_to_mjx(tmp_path):
         robot = mj.load_robot(path, keyframe=0)
         why = planar.why_not_planar(robot.mj_model, robot.contact_sites)
         assert len(why) == 1 and "hinge hip" in why[0] and "not the y axis" in why[0]
-        assert not dynamics._planar_path(robot)
+        assert robot.terms == "mjx" and robot.planar_tree is None
         with pytest.raises(ValueError, match="not a planar tree.*hinge hip"):
             planar.terms_and_frames(robot, jnp.asarray(robot.q0), jnp.zeros(robot.nv))
+        # Asking for the closed forms of it at load (or later) names the joint too.
+        with pytest.raises(ValueError, match="terms='planar'.*not a planar tree.*hinge hip"):
+            mj.load_robot(path, keyframe=0, terms="planar")
+        with pytest.raises(ValueError, match="not a planar tree.*hinge hip"):
+            robot.with_options(terms="planar")
         q, qd, _ = random_states(robot, 3, seed=4)
         m, d = robot.mj_model, mujoco.MjData(robot.mj_model)
         for i in range(3):
@@ -170,22 +174,26 @@ def test_non_planar_model_falls_back_to_mjx(tmp_path):
             assert _rel(terms.M, M) < TO_C_RTOL and _rel(terms.h, h) < TO_C_RTOL
 
 
-def test_terms_method_switch_gives_same_dynamics(monkeypatch):
-    """``TERMS_METHOD = "mjx"`` and the planar default give the same Eq 3 result."""
+def test_terms_method_switch_gives_same_dynamics():
+    """``terms="mjx"`` and the planar default give the same Eq 3 result."""
     with jax.enable_x64(True):
         q, qd, tau = random_states(mj.load_robot("planar_leg_free"), 4, seed=8)
 
-    def run():
+    def run(**options):
         with jax.enable_x64(True):
-            robot = mj.load_robot("planar_leg_free")  # a fresh instance: traced anew
-            f = jax.jit(
-                jax.vmap(
-                    lambda q, qd, t: dynamics._contact_dynamics(robot, q, qd, t, None, None, 0.0)
-                )
-            )
-            return f(jnp.asarray(q), jnp.asarray(qd), jnp.asarray(tau))
+            robot = mj.load_robot("planar_leg_free", **options)
+            f = jax.jit(jax.vmap(lambda q, qd, t: mj.contact_dynamics(robot, q, qd, t)))
+            return robot, f(jnp.asarray(q), jnp.asarray(qd), jnp.asarray(tau))
 
-    a = run()
-    monkeypatch.setattr(dynamics, "TERMS_METHOD", "mjx")
-    b = run()
+    ra, a = run()
+    rb, b = run(terms="mjx")
+    assert (ra.terms, rb.terms) == ("planar", "mjx")
     assert _rel(a.qdd, b.qdd) < 1e-11 and _rel(a.wrench, b.wrench) < 1e-11
+    # The same switch on a loaded robot, without reloading it.
+    rc = ra.with_options(terms="mjx")
+    assert rc.terms == "mjx" and rc.model is ra.model and rc.planar_tree is None
+    with jax.enable_x64(True):
+        c = jax.jit(jax.vmap(lambda q, qd, t: mj.contact_dynamics(rc, q, qd, t)))(
+            jnp.asarray(q), jnp.asarray(qd), jnp.asarray(tau)
+        )
+    assert _rel(a.qdd, c.qdd) < 1e-11 and _rel(a.wrench, c.wrench) < 1e-11

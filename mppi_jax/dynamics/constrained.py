@@ -1,4 +1,4 @@
-r"""Contact-consistent whole-body dynamics (the seed poster's Eq 3), from MJX quantities.
+r"""Contact-consistent whole-body dynamics (the seed poster's Eq 3): elimination, integration.
 
 Equations of motion with the contact wrench ``lam`` that the ground applies to the robot
 (MuJoCo's convention: ``h`` is ``qfrc_bias`` minus ``qfrc_passive``)::
@@ -16,14 +16,16 @@ foot), ``Jc qdd + Jcdot qd = 0``. Eliminating ``lam``::
 the two sign conventions; this form is the one that satisfies the contact condition and
 agrees with MuJoCo's constrained dynamics, see ``tests/test_dynamics.py``.)
 
-The rigid-body terms ``M``, ``h``, ``Jc``, ``Jcdot qd`` come from the closed forms of
-:mod:`mppi_jax.planar` when the model is a planar tree (both shipped legs; a few hundred
-scalar operations that XLA fuses over a batch), else from MJX (``TERMS_METHOD``); the two
-agree to rounding (``tests/test_planar.py``), and both are checked against MuJoCo C.
+The rigid-body terms ``M``, ``h``, ``Jc``, ``Jcdot qd`` come from the backend that the robot's
+static field ``Robot.terms`` names (:mod:`mppi_jax.dynamics.options`): the closed forms of
+:mod:`mppi_jax.dynamics.planar` when the model is a planar tree (both shipped legs; a few
+hundred scalar operations that XLA fuses over a batch), else MJX
+(:mod:`mppi_jax.dynamics.mjx_terms`); the two agree to rounding (``tests/test_planar.py``),
+and both are checked against MuJoCo C. ``Robot.linalg`` picks how the small solves below run.
 
 ``M`` is factorised once by Cholesky and never inverted. ``Jcdot qd`` is exact: in closed
-form, or on the MJX path MJX's analytic Jacobian derivative from its velocity pass, or
-(fallback) the forward-mode derivative of ``q -> Jc(q) qd`` along ``qd``. ``Lambda_c`` is
+form, or on the MJX path MJX's analytic Jacobian derivative from its velocity pass, or the
+forward-mode derivative of ``q -> Jc(q) qd`` along ``qd`` (``Robot.jcdot``). ``Lambda_c`` is
 applied through a Cholesky solve when the contact Jacobian has full row rank, and through
 an eigenvalue-cut pseudo-inverse when it does not (e.g. heel and toe points stacked on one
 flat foot: 4 rows of rank 3), which gives the minimum-norm wrench and no NaN.
@@ -35,137 +37,44 @@ quantities of order 10). See the tolerances in ``tests/test_dynamics.py``.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import jax
 import jax.numpy as jnp
 import jax.scipy.linalg as jsl
 import numpy as np
-from mujoco import mjx
 
 from mppi_jax import linalg as la
-from mppi_jax import planar
-from mppi_jax.robot import Robot
+from mppi_jax.dynamics import mjx_terms, planar
 from mppi_jax.types import ContactDynamics, RigidBodyTerms, State
 
+if TYPE_CHECKING:  # For annotations only: mppi_jax.robot imports this package's planar and
+    # options modules, so nothing here imports mppi_jax.robot at run time.
+    from mppi_jax.robot import Robot
+
 __all__ = [
-    "State",
-    "RigidBodyTerms",
-    "ContactDynamics",
+    "PINV_RCOND",
+    "HELD_DROP_RTOL",
     "rigid_body_terms",
     "contact_dynamics",
     "step",
     "static_torques",
     "contact_frame",
+    "com_and_frames",
     "validate_state",
 ]
 
 #: Relative eigenvalue cut-off of the pseudo-inverse used for rank-deficient contact sets.
 PINV_RCOND = 1e-7
 
-#: How the small solves of Eq 3 run: ``"unrolled"`` (default: Cholesky written out entry by
-#: entry, :mod:`mppi_jax.linalg`, which XLA fuses over the batch) or ``"lapack"``
-#: (``jax.scipy.linalg``: one LAPACK call per matrix on a CPU). Same algorithm, same results
-#: to rounding; the benchmarks compare the two.
-LINALG = "unrolled"
-
-#: Where ``M``, ``h``, ``Jc``, ``Jcdot qd`` and the contact frames come from: ``"planar"``
-#: (default: the closed forms of :mod:`mppi_jax.planar` for models that are planar trees,
-#: MJX for the others) or ``"mjx"`` (always MJX). Same quantities to rounding
-#: (``tests/test_planar.py``); the benchmarks compare the two.
-TERMS_METHOD = "planar"
-
 #: Relative pivot below which a held-dof row counts as dependent (see
 #: :func:`mppi_jax.linalg.solve_psd`).
 HELD_DROP_RTOL = 1e-6
 
 
-def _site_rows(robot: Robot, m: mjx.Model, d: mjx.Data) -> jax.Array:
-    """Stacked contact Jacobian from MJX kinematics (needs kinematics and com_pos)."""
-    rows = []
-    for sid, sel in zip(robot.contact_sites, robot.contact_rows):
-        jacp, jacr = mjx.jac(m, d, d.site_xpos[sid], int(robot.mj_model.site_bodyid[sid]))
-        J6 = jnp.concatenate([jacp.T, jacr.T], axis=0)
-        rows.append(J6[np.asarray(sel)])
-    return jnp.concatenate(rows, axis=0)
-
-
-def _position_data(robot: Robot, q: jax.Array) -> mjx.Data:
-    m = robot.model
-    d = robot.data0.replace(qpos=q)
-    d = mjx.kinematics(m, d)
-    return mjx.com_pos(m, d)
-
-
-try:  # MJX's analytic Jacobian derivative (from cdof_dot); not in its public namespace.
-    from mujoco.mjx._src.support import jac_dot as _mjx_jac_dot
-except ImportError:  # pragma: no cover - depends on the MJX version
-    _mjx_jac_dot = None
-
-#: How ``Jcdot qd`` is computed: ``"analytic"`` (MJX's ``jac_dot`` from the velocity pass;
-#: 3x faster on the free-pitch leg) or ``"jvp"`` (forward-mode derivative of
-#: ``q -> Jc(q) qd`` along ``qd``). Both are exact; the tests check that they agree.
-JCDOT_METHOD = "analytic" if _mjx_jac_dot is not None else "jvp"
-
-
-def _jcdot_rows(robot: Robot, m: mjx.Model, d: mjx.Data) -> jax.Array:
-    """Stacked ``d/dt Jc`` from MJX (needs com_vel: cvel and cdof_dot)."""
-    rows = []
-    for sid, sel in zip(robot.contact_sites, robot.contact_rows):
-        jacp, jacr = _mjx_jac_dot(m, d, d.site_xpos[sid], int(robot.mj_model.site_bodyid[sid]))
-        rows.append(jnp.concatenate([jacp.T, jacr.T], axis=0)[np.asarray(sel)])
-    return jnp.concatenate(rows, axis=0)
-
-
-def _com_velocity(robot: Robot, d: mjx.Data) -> jax.Array:
-    """Whole-body CoM velocity from the bodies' spatial velocities (needs com_vel)."""
-    m = robot.mj_model
-    root = d.subtree_com[np.asarray(m.body_rootid)]
-    lin = d.cvel[:, 3:] - jnp.cross(d.xipos - root, d.cvel[:, :3])
-    mass = jnp.asarray(m.body_mass, lin.dtype)
-    return mass @ lin / float(np.sum(m.body_mass))
-
-
-def _terms_and_data(robot: Robot, q: jax.Array, qd: jax.Array, method: str | None = None):
-    m = robot.model
-    method = method or JCDOT_METHOD
-    if method == "jvp":
-
-        def kin(q_):
-            d = _position_data(robot, q_)
-            Jc = _site_rows(robot, m, d)
-            return Jc @ qd, (d, Jc)
-
-        # The tangent of q -> Jc(q) qd along qd is Jcdot qd, exactly.
-        _, Jcdot_qd, (d, Jc) = jax.jvp(kin, (q,), (qd,), has_aux=True)
-    else:
-        d = _position_data(robot, q)
-        Jc = _site_rows(robot, m, d)
-    d = mjx.crb(m, d.replace(qvel=qd))
-    M = mjx.full_m(m, d)
-    d = mjx.com_vel(m, d)
-    if method != "jvp":
-        Jcdot_qd = _jcdot_rows(robot, m, d) @ qd
-    d = mjx.rne(m, d)
-    h = d.qfrc_bias
-    if robot.has_passive:
-        h = h - mjx.passive(m, d).qfrc_passive
-    terms = RigidBodyTerms(
-        M=M, h=h, Jc=Jc, Jcdot_qd=Jcdot_qd, com=d.subtree_com[0], com_vel=_com_velocity(robot, d)
-    )
-    return terms, d
-
-
-def _planar_path(robot: Robot) -> bool:
-    return TERMS_METHOD == "planar" and not planar.why_not_planar(
-        robot.mj_model, robot.contact_sites
-    )
-
-
-def _terms_and_frames(robot: Robot, q: jax.Array, qd: jax.Array):
-    """The rigid-body terms and the contact frames, by the path ``TERMS_METHOD`` picks."""
-    if _planar_path(robot):
-        return planar.terms_and_frames(robot, q, qd)
-    terms, d = _terms_and_data(robot, q, qd)
-    return terms, tuple((d.site_xpos[s], d.site_xmat[s]) for s in robot.contact_sites)
+def _backend(robot: Robot):
+    """The module that gives the robot's rigid-body terms and frames (``Robot.terms``)."""
+    return planar if robot.terms == "planar" else mjx_terms
 
 
 def _check(robot: Robot, q=None, qd=None, tau=None) -> None:
@@ -193,11 +102,11 @@ def validate_state(robot: Robot, q, qd) -> None:
 
 @jax.jit
 def _rigid_body_terms(robot: Robot, q, qd) -> RigidBodyTerms:
-    return _terms_and_frames(robot, q, qd)[0]
+    return _backend(robot).terms_and_frames(robot, q, qd)[0]
 
 
 def rigid_body_terms(robot: Robot, q: jax.Array, qd: jax.Array) -> RigidBodyTerms:
-    """Computes ``M``, ``h``, ``Jc`` and ``Jcdot qd`` (closed forms for a planar tree, else MJX).
+    """Computes ``M``, ``h``, ``Jc`` and ``Jcdot qd`` by the robot's backend (``Robot.terms``).
 
     Args:
       robot: the robot.
@@ -218,7 +127,7 @@ def _solve_contact(
     robot: Robot, terms: RigidBodyTerms, frames, qd, tau, contact_damping, held=None, held_rate=0.0
 ):
     M, h, Jc, Jcdot_qd = terms.M, terms.h, terms.Jc, terms.Jcdot_qd
-    unrolled = LINALG == "unrolled"
+    unrolled = robot.linalg == "unrolled"
     # Unrolled, the products are written out too (la.matmul), so that no batched dot is left
     # in the solve (on a GPU each is a kernel launch of its own); the other path uses
     # jnp/LAPACK throughout.
@@ -274,7 +183,7 @@ def _solve_contact(
 
 @jax.jit
 def _contact_dynamics(robot, q, qd, tau, contact_damping, held, held_rate):
-    terms, frames = _terms_and_frames(robot, q, qd)
+    terms, frames = _backend(robot).terms_and_frames(robot, q, qd)
     return _solve_contact(robot, terms, frames, qd, tau, contact_damping, held, held_rate)
 
 
@@ -359,7 +268,7 @@ def _static_torques(robot: Robot, q):
     # Minimum-norm [tau; lam] with B tau + Jc^T lam = h (qdd = 0, qd = 0). A A^T is positive
     # definite where A has full row rank (every dof actuated or constrained, as in both
     # shipped legs); where it has not, neither solve below gives a finite answer.
-    if LINALG == "unrolled":
+    if robot.linalg == "unrolled":
         x = la.matmul(A.T, la.solve_spd(la.matmul(A, A.T), terms.h))
     else:
         x = A.T @ jnp.linalg.solve(A @ A.T, terms.h)
@@ -379,25 +288,51 @@ def static_torques(robot: Robot, q: jax.Array) -> tuple[jax.Array, jax.Array]:
 
     Returns:
       ``(tau, wrench)``.
+
+    Raises:
+      ValueError: on a wrong shape or (for concrete inputs) a non-finite entry.
     """
     _check(robot, q=q)
     return _static_torques(robot, q)
 
 
-def _com_and_frames(robot: Robot, q: jax.Array):
-    """Whole-body CoM ``(3,)`` and the contact frames at ``q``, by the path of ``TERMS_METHOD``."""
-    if _planar_path(robot):
-        return planar.com_and_frames(robot, q)
-    d = _position_data(robot, q)
-    return d.subtree_com[0], tuple((d.site_xpos[s], d.site_xmat[s]) for s in robot.contact_sites)
+def com_and_frames(robot: Robot, q: jax.Array) -> tuple[jax.Array, tuple]:
+    """Whole-body centre of mass and the contact frames at ``q``, by the robot's backend.
+
+    Not jitted itself: it traces inline into the caller's program (e.g. the governor's).
+
+    Args:
+      robot: the robot.
+      q: positions ``(nq,)``.
+
+    Returns:
+      ``(com, frames)``: the CoM ``(3,)`` in the world [m], and per contact site its world
+      ``(position (3,), rotation (3, 3))``.
+
+    Raises:
+      ValueError: on a wrong shape or (for concrete inputs) a non-finite entry.
+    """
+    _check(robot, q=q)
+    return _backend(robot).com_and_frames(robot, q)
 
 
 @jax.jit
 def _contact_frame(robot: Robot, q):
-    return _com_and_frames(robot, q)[1]
+    return _backend(robot).com_and_frames(robot, q)[1]
 
 
 def contact_frame(robot: Robot, q: jax.Array) -> tuple[tuple[jax.Array, jax.Array], ...]:
-    """World position ``(3,)`` and rotation ``(3, 3)`` of each contact frame at ``q``."""
+    """World position ``(3,)`` and rotation ``(3, 3)`` of each contact frame at ``q``.
+
+    Args:
+      robot: the robot.
+      q: positions ``(nq,)``.
+
+    Returns:
+      Per contact site ``(position, rotation)``.
+
+    Raises:
+      ValueError: on a wrong shape or (for concrete inputs) a non-finite entry.
+    """
     _check(robot, q=q)
     return _contact_frame(robot, q)

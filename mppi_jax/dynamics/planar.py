@@ -22,9 +22,15 @@ rotations, whose gathers and scatters over the body tree XLA fuses poorly:
 
 Every quantity is then a few hundred scalar multiply-adds, elementwise over a vmapped batch,
 which XLA fuses into a few loops (on a CPU and on a GPU). :func:`describe` decides whether a
-model qualifies and says why not; :mod:`mppi_jax.dynamics` uses this path for models that do
-(``dynamics.TERMS_METHOD``) and MJX for the others. ``tests/test_planar.py`` checks it against
-MJX and MuJoCo's C engine to rounding.
+model qualifies and :func:`why_not_planar` says why not; :func:`mppi_jax.load_robot` stores the
+description as ``Robot.planar_tree`` and picks this path (``Robot.terms == "planar"``) for the
+models that qualify, :mod:`mppi_jax.dynamics.mjx_terms` for the others. ``tests/test_planar.py``
+checks it against MJX and MuJoCo's C engine to rounding.
+
+:func:`terms_and_frames` and :func:`com_and_frames` have the signatures of their MJX
+counterparts in :mod:`mppi_jax.dynamics.mjx_terms`. Their ``robot`` is a
+:class:`mppi_jax.robot.Robot`, read by its attributes only: this module imports nothing from
+the rest of the package but :mod:`mppi_jax.types`, since :mod:`mppi_jax.robot` imports it.
 """
 
 from __future__ import annotations
@@ -317,7 +323,10 @@ def _site_frame(pos, angle, dtype):
 
 
 def _tree(robot) -> PlanarTree:
-    tree = describe(robot.mj_model, robot.contact_sites)
+    """The robot's tree: stored at load (``terms == "planar"``), else described now."""
+    tree = robot.planar_tree
+    if tree is None:
+        tree = describe(robot.mj_model, robot.contact_sites)
     if tree is None:
         why = "; ".join(why_not_planar(robot.mj_model, robot.contact_sites))
         raise ValueError(f"{robot.name} is not a planar tree ({why}): use the MJX path.")
@@ -343,7 +352,7 @@ def com_and_frames(robot, q):
 
 
 def terms_and_frames(robot, q, qd):
-    """The :class:`mppi_jax.dynamics.RigidBodyTerms` and the contact frames at ``(q, qd)``."""
+    """The :class:`mppi_jax.types.RigidBodyTerms` and the contact frames at ``(q, qd)``."""
     tree = _tree(robot)
     nv, dtype = robot.nv, q.dtype
     kin = _Kin(tree, q, nv)
