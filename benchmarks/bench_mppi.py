@@ -8,15 +8,16 @@ same work, all timed in the same process and interleaved call by call so that dr
 shared machine hits them alike:
 
 - ``ours``: :func:`mppi_jax.make_controller`'s jitted step (Eq 3 rollouts, fast path: the
-  closed-form planar-tree terms of :mod:`mppi_jax.planar`, unrolled small Cholesky solves).
+  closed-form planar-tree terms of :mod:`mppi_jax.dynamics.planar`, unrolled small Cholesky
+  solves).
 - ``ours_noloop``: ours with no loop in the program (``scan_unroll=T``,
   ``stop_path="always"``): fewer, larger kernels (measured on an H100: no faster).
 - ``ours_mjx``: the same with the rigid-body terms from MJX (its analytic ``Jcdot qd``): the
-  fast path of a model that is not a planar tree.
+  fast path of a model that is not a planar tree (``load_robot(..., terms="mjx")``).
 - ``straightforward``: the same controller through the straightforward MJX path: ``Jcdot qd``
   by a ``jax.jvp`` through MJX's kinematics and the solves by ``jax.scipy.linalg`` (LAPACK
-  calls on a CPU), the rigid-body terms from MJX. Same physics to rounding
-  (``tests/test_dynamics.py``).
+  calls on a CPU), the rigid-body terms from MJX (``terms="mjx", linalg="lapack",
+  jcdot="jvp"``). Same physics to rounding (``tests/test_dynamics.py``).
 - ``mujoco_rollout``: the same MPPI (same sampling about the holding torque, same tracking,
   ZMP and unilateral cost terms, same relative temperature and update) in NumPy, with the
   rollouts done by MuJoCo's native multi-threaded ``mujoco.rollout`` (all cores, persistent
@@ -51,12 +52,13 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 IMPLS = ("ours", "ours_noloop", "ours_mjx", "straightforward", "mujoco_rollout")
 
-#: The dynamics flags each JAX implementation is traced under.
-_FLAGS = {
+#: The dynamics backend options (``mppi_jax.load_robot``'s) each JAX implementation's robot
+#: is loaded with.
+_OPTIONS = {
     "ours": {},
     "ours_noloop": {},
-    "ours_mjx": {"TERMS_METHOD": "mjx"},
-    "straightforward": {"TERMS_METHOD": "mjx", "LINALG": "lapack", "JCDOT_METHOD": "jvp"},
+    "ours_mjx": {"terms": "mjx"},
+    "straightforward": {"terms": "mjx", "linalg": "lapack", "jcdot": "jvp"},
 }
 
 
@@ -117,13 +119,13 @@ def _args(argv=None):
 
 
 def _jax_impl(model: str, N: int, T: int, impl: str, unroll: int = 1, devices=1):
-    """A tick function of our controller, traced under the dynamics flags of ``impl``."""
+    """A tick function of our controller, on a robot with the dynamics options of ``impl``."""
     import jax
 
     import mppi_jax as mj
-    from mppi_jax import dynamics
 
-    robot = mj.load_robot(model)  # a fresh instance: its own compiled programs
+    # A fresh instance: its own compiled programs.
+    robot = mj.load_robot(model, **_OPTIONS[impl])
     if impl == "ours_noloop":
         # No loop left in the program: the horizon unrolled and the held-joint path taken
         # always (no lax.cond).
@@ -142,18 +144,9 @@ def _jax_impl(model: str, N: int, T: int, impl: str, unroll: int = 1, devices=1)
         out, state[0] = ctrl.step(params, state[0], q, qd)
         return np.asarray(out.tau_star)
 
-    def first(q, qd):
-        flags = _FLAGS[impl]
-        saved = {k: getattr(dynamics, k) for k in flags}
-        for k, v in flags.items():
-            setattr(dynamics, k, v)
-        try:
-            return tick(q, qd)
-        finally:
-            for k, v in saved.items():
-                setattr(dynamics, k, v)
-
-    return robot, first, tick
+    # The options are static fields of the robot, so the first call (which compiles) needs
+    # nothing set around it.
+    return robot, tick, tick
 
 
 class NativeMPPI:
