@@ -16,7 +16,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import mppi_jax as mj
-from mppi_jax.controller import ControllerConfig, make_controller
+from mppi_jax.robots import planar_leg
 
 
 def _time(f, args, calls):
@@ -55,7 +55,7 @@ def main():
         c, med, p99 = _time(f, (q, qd, tau), a.calls)
         label = f"{name}: Eq 3 dynamics, N={n} batch"
         print(f"{label:44s} {c:9.2f} {med:9.3f} {p99:8.3f}")
-        ctrl = make_controller(r, ControllerConfig(num_samples=n))
+        ctrl = planar_leg.make_controller(r, planar_leg.goal_task(r), num_samples=n, horizon=5)
         p = ctrl.make_params(goal=(0.03, 0.63))
         st = ctrl.init(p, r.q0, jax.random.key(0))
         x = (jnp.asarray(r.q0, jnp.float32), jnp.zeros(r.nv, jnp.float32))

@@ -11,7 +11,7 @@ shared machine hits them alike:
   closed-form planar-tree terms of :mod:`mppi_jax.dynamics.planar`, unrolled small Cholesky
   solves).
 - ``ours_noloop``: ours with no loop in the program (``scan_unroll=T``,
-  ``stop_path="always"``): fewer, larger kernels (measured on an H100: no faster).
+  ``joint_stops="always"``): fewer, larger kernels (measured on an H100: no faster).
 - ``ours_mjx``: the same with the rigid-body terms from MJX (its analytic ``Jcdot qd``): the
   fast path of a model that is not a planar tree (``load_robot(..., terms="mjx")``).
 - ``straightforward``: the same controller through the straightforward MJX path: ``Jcdot qd``
@@ -123,21 +123,20 @@ def _jax_impl(model: str, N: int, T: int, impl: str, unroll: int = 1, devices=1)
     import jax
 
     import mppi_jax as mj
+    from mppi_jax.robots import planar_leg
 
     # A fresh instance: its own compiled programs.
     robot = mj.load_robot(model, **_OPTIONS[impl])
+    task = planar_leg.goal_task(robot)
     if impl == "ours_noloop":
         # No loop left in the program: the horizon unrolled and the held-joint path taken
         # always (no lax.cond).
-        cfg = mj.ControllerConfig(num_samples=N, horizon=T, scan_unroll=T, stop_path="always")
+        cfg = dict(num_samples=N, horizon=T, scan_unroll=T, joint_stops="always")
     else:
-        cfg = mj.ControllerConfig(num_samples=N, horizon=T, scan_unroll=unroll)
-    ctrl = mj.make_controller(robot, cfg)
-    base = ctrl.base
-    goal = np.array(
-        [robot.q0[base.x] + base.origin[0] + 0.03, robot.q0[base.z] + base.origin[1] - 0.03]
-    )
-    params = ctrl.make_params(goal=goal)
+        cfg = dict(num_samples=N, horizon=T, scan_unroll=unroll)
+    ctrl = planar_leg.make_controller(robot, task, **cfg)
+    x, z = planar_leg.stance(robot)
+    params = ctrl.make_params(goal=(x + 0.03, z - 0.03))
     state = [ctrl.init(params, robot.q0, jax.random.PRNGKey(0))]
 
     def tick(q, qd):
@@ -156,8 +155,7 @@ class NativeMPPI:
         import mujoco
         from mujoco import rollout
 
-        from mppi_jax import cost as C
-        from mppi_jax.controller import planar_base
+        from mppi_jax.robots.planar_leg import defaults, planar_base
 
         spec = mujoco.MjSpec.from_file(str(xml))
         spec.option.timestep = dt
@@ -180,7 +178,7 @@ class NativeMPPI:
         self.lim = np.asarray(robot.tau_limits)
         self.sigma = 0.05 * np.max(np.abs(self.lim), axis=1)
         self.temperature = 0.5
-        self.w = {k: float(v) for k, v in C.CostWeights()._asdict().items()}
+        self.w = {**defaults.WEIGHTS, **defaults.SETTINGS}
         self.site = int(robot.contact_sites[0])
         self.rows = np.asarray(robot.contact_rows[0])
         self.heel_toe = robot.sole  # (heel, toe) along the foot's x axis from the site
@@ -235,7 +233,7 @@ class NativeMPPI:
         )
         if b.pitch >= 0:
             track = track + w["pitch"] * qpos[..., b.pitch] ** 2
-        track[:, -1] *= w["terminal"]
+        track[:, -1] *= 1.0 + w["terminal"]
         found, fz, cop_x = sens[..., 0], np.abs(sens[..., 1]), sens[..., 4]
         rel = cop_x - foot[0]
         dist = np.maximum(self.heel_toe[0] - rel, rel - self.heel_toe[1])

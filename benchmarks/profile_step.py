@@ -1,6 +1,6 @@
 """Where one MPPI control step spends its time (a profiling aid, not part of the test suite).
 
-For each variant (``--variants``: ``stop_path:scan_unroll``, e.g. ``branch:1 always:1
+For each variant (``--variants``: ``joint_stops:scan_unroll``, e.g. ``branch:1 always:1
 always:5``) it builds the controller, compiles it, and reports
 
 - the tick as the benchmark times it (state in from host NumPy, torque out to host NumPy),
@@ -113,27 +113,24 @@ def main(argv=None) -> int:
 
 
 def _profile(a, v: str) -> dict:
-    """Builds, compiles and profiles one variant ``stop_path:scan_unroll``."""
+    """Builds, compiles and profiles one variant ``joint_stops:scan_unroll``."""
     import jax
 
     import mppi_jax as mj
+    from mppi_jax.robots import planar_leg
 
-    stop_path, unroll = v.split(":")
+    joint_stops, unroll = v.split(":")
     robot = mj.load_robot(a.model)
-    ctrl = mj.make_controller(
+    ctrl = planar_leg.make_controller(
         robot,
-        mj.ControllerConfig(
-            num_samples=a.samples,
-            horizon=a.horizon,
-            stop_path=stop_path,
-            scan_unroll=int(unroll),
-        ),
+        planar_leg.goal_task(robot),
+        num_samples=a.samples,
+        horizon=a.horizon,
+        joint_stops=joint_stops,
+        scan_unroll=int(unroll),
     )
-    base = ctrl.base
-    goal = np.array(
-        [robot.q0[base.x] + base.origin[0] + 0.03, robot.q0[base.z] + base.origin[1] - 0.03]
-    )
-    params = ctrl.make_params(goal=goal)
+    x, z = planar_leg.stance(robot)
+    params = ctrl.make_params(goal=(x + 0.03, z - 0.03))
     state = [ctrl.init(params, robot.q0, jax.random.PRNGKey(0))]
     q_np = np.asarray(robot.q0, np.float32)
     qd_np = np.zeros(robot.nv, np.float32)

@@ -19,8 +19,6 @@ x axis for the planar leg, or a polygon in the foot's x-y plane.
 
 from __future__ import annotations
 
-from typing import NamedTuple
-
 import jax
 import jax.numpy as jnp
 
@@ -31,10 +29,10 @@ from mppi_jax.support import (
     support_region_from_interval,
     support_region_from_points,
 )
+from mppi_jax.types import ContactQuantities
 
 __all__ = [
     "ContactQuantities",
-    "SUPPORT_MARGIN",
     "SupportRegion",
     "contact_quantities",
     "support_distance",
@@ -43,41 +41,9 @@ __all__ = [
     "wrench6",
 ]
 
-#: Task 2's safety margin [m]: the support region is the sole shrunk by this much at the heel
-#: and at the toe, both in the reference (``reach.closest_reachable(..., margin=...)``) and in
-#: the controller's capture-point terms (``CostWeights.capture_margin``). The closest point with
-#: no margin puts the centre of mass of the free-pitch leg exactly over the toe, a pose no
-#: controller can hold robustly.
-SUPPORT_MARGIN = 0.02
-
 #: Normal forces below this [N] count as no contact; the ZMP is then evaluated with this
 #: value in the denominator, which places it far outside the sole instead of at NaN/inf.
 FZ_MIN = 1e-6
-
-
-class ContactQuantities(NamedTuple):
-    """Contact quantities at one instant.
-
-    Attributes:
-      zmp_local: ZMP ``(x, y)`` in the first contact frame [m].
-      zmp: ZMP in world coordinates ``(3,)`` [m].
-      support_distance: signed distance of the ZMP from the support region (see
-        :func:`support_distance`; for the planar sole ``[heel, toe]`` along the foot's x axis)
-        [m]: negative inside (its magnitude is the margin), positive outside.
-      inside: ``fz > 0`` and the ZMP inside the sole.
-      normal_force: ``fz`` in the foot frame [N]; positive pushes the foot up (contact holds).
-      friction_ratio: ``|f_tangential| / fz``; the foot does not slip while it is at most mu.
-      force, moment: the summed wrench in the foot frame, ``(3,)`` each.
-    """
-
-    zmp_local: jax.Array
-    zmp: jax.Array
-    support_distance: jax.Array
-    inside: jax.Array
-    normal_force: jax.Array
-    friction_ratio: jax.Array
-    force: jax.Array
-    moment: jax.Array
 
 
 def wrench6(robot: Robot, wrench: jax.Array) -> jax.Array:

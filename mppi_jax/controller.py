@@ -288,11 +288,8 @@ def make_controller(
     tau_max = np.max(np.abs(robot.tau_limits), axis=1)
     lim = robot.tau_limits
     act = [int(i) for i in robot.actuated_dofs]
-    qadr = [int(i) for i in getattr(robot, "actuated_qpos", robot.actuated_dofs)]
-    m = robot.mj_model
-    jnt = m.dof_jntid[act]
-    a_lo = np.where(m.jnt_limited[jnt], m.jnt_range[jnt, 0], -np.inf)
-    a_hi = np.where(m.jnt_limited[jnt], m.jnt_range[jnt, 1], np.inf)
+    qadr = [int(i) for i in robot.actuated_qpos]
+    a_lo, a_hi = robot.dof_range[act, 0], robot.dof_range[act, 1]
     defaults = {
         "sigma": _vector("sigma", sigma, robot.nu, dtype),
         "temperature": jnp.asarray(check_scalar("temperature", temperature, dtype, strict=True)),

@@ -90,9 +90,7 @@ def eq4(robot: Robot, tau_star, q_des, q, qd, gains: PlantParams):
     Returns:
       The saturated command ``(nu,)``, NumPy if every input is NumPy, else a jax array.
     """
-    pos = np.asarray(
-        robot.actuated_qpos if hasattr(robot, "actuated_qpos") else robot.actuated_dofs
-    )
+    pos = np.asarray(robot.actuated_qpos)
     vel = np.asarray(robot.actuated_dofs)
     tau = tau_star + gains.kp * (q_des[pos] - q[pos]) - gains.kd * qd[vel]
     return clip_torque(robot, tau)

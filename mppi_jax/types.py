@@ -6,11 +6,19 @@ NamedTuples of arrays: pytrees that jit, vmap and scan carry as they are.
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Any, NamedTuple
+from typing import NamedTuple
 
 import jax
 
-__all__ = ["State", "RigidBodyTerms", "ContactDynamics", "Horizon", "Step", "Task"]
+__all__ = [
+    "State",
+    "RigidBodyTerms",
+    "ContactDynamics",
+    "ContactQuantities",
+    "Horizon",
+    "Step",
+    "Task",
+]
 
 
 class State(NamedTuple):
@@ -66,6 +74,31 @@ class ContactDynamics(NamedTuple):
     frames: tuple
 
 
+class ContactQuantities(NamedTuple):
+    """Contact quantities at one instant.
+
+    Attributes:
+      zmp_local: ZMP ``(x, y)`` in the first contact frame [m].
+      zmp: ZMP in world coordinates ``(3,)`` [m].
+      support_distance: signed distance of the ZMP from the support region (see
+        :func:`support_distance`; for the planar sole ``[heel, toe]`` along the foot's x axis)
+        [m]: negative inside (its magnitude is the margin), positive outside.
+      inside: ``fz > 0`` and the ZMP inside the sole.
+      normal_force: ``fz`` in the foot frame [N]; positive pushes the foot up (contact holds).
+      friction_ratio: ``|f_tangential| / fz``; the foot does not slip while it is at most mu.
+      force, moment: the summed wrench in the foot frame, ``(3,)`` each.
+    """
+
+    zmp_local: jax.Array
+    zmp: jax.Array
+    support_distance: jax.Array
+    inside: jax.Array
+    normal_force: jax.Array
+    friction_ratio: jax.Array
+    force: jax.Array
+    moment: jax.Array
+
+
 class Horizon(NamedTuple):
     """The controller's horizon, as a task's ``plan`` sees it (static Python values).
 
@@ -86,8 +119,7 @@ class Step(NamedTuple):
       x: the state after the step.
       dyn: the contact-consistent dynamics over the step (evaluated at the state before it):
         its ``wrench`` acted over the step, ``com`` and ``com_vel`` are at its start.
-      contact: ZMP, normal force and friction ratio of ``dyn.wrench`` in the stance frames
-        (:class:`mppi_jax.contact.ContactQuantities`).
+      contact: ZMP, normal force and friction ratio of ``dyn.wrench`` in the stance frames.
       u: the sample's torque correction about the holding torque ``(nu,)`` [N m].
       tau: the torque applied over the step ``(nu,)`` [N m].
       stop_side: per actuator +1 on its lower stop, -1 on its upper stop, 0 off them, for
@@ -99,7 +131,7 @@ class Step(NamedTuple):
     k: jax.Array
     x: State
     dyn: ContactDynamics
-    contact: Any
+    contact: ContactQuantities
     u: jax.Array
     tau: jax.Array
     stop_side: jax.Array | None

@@ -136,7 +136,9 @@ def test_poster_variant_runs(robots):
     """The poster's literal setting: per-step weights (its Eq 1), the ZMP indicator (Eq 2)."""
     robot = robots["planar_leg", "float32"]
     task = planar_leg.goal_task(robot, zmp="indicator")
-    ctrl = mj.make_controller(robot, task, mj.ControllerConfig(num_samples=16, weighting="per_step"))
+    ctrl = mj.make_controller(
+        robot, task, mj.ControllerConfig(num_samples=16, weighting="per_step")
+    )
     p = ctrl.make_params(goal=(0.0, 0.64))
     state = ctrl.init(p, robot.q0, jax.random.key(2))
     out, _ = ctrl.step(p, state, jnp.asarray(robot.q0, jnp.float32), jnp.zeros(robot.nv))

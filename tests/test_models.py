@@ -76,7 +76,7 @@ def test_missing_parts_are_named(tmp_path):
             'qpos="0 0 -0.5 1.0 -0.5"', 'qpos="0 -0.5 1.0 -0.5"'
         )
     )
-    from mppi_jax.controller import planar_base
+    from mppi_jax.robots.planar_leg import planar_base
 
     with pytest.raises(ValueError, match="slide joints along world x and z"):
         planar_base(mj.load_robot(no_x))

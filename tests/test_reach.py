@@ -1,16 +1,16 @@
 """The independent reference for Task 2: the closest base position the leg can hold.
 
-The search (mppi_jax/reach.py) uses only MuJoCo C quantities: poses with the foot planted
-flat at its stance position, inside the joint ranges, whose static equilibrium admits torques
-within limits with fz > 0, the ZMP inside the sole and friction within the cone.
+The search (mppi_jax/robots/planar_leg/reach.py) uses only MuJoCo C quantities: poses with
+the foot planted flat at its stance position, inside the joint ranges, whose static
+equilibrium admits torques within limits with fz > 0, the ZMP inside the sole and friction
+within the cone.
 """
 
 import numpy as np
 import pytest
 from conftest import MODELS
 
-from mppi_jax.controller import planar_base
-from mppi_jax.reach import closest_reachable, static_feasible
+from mppi_jax.robots.planar_leg import closest_reachable, planar_base, static_feasible
 
 L = 0.35  # thigh and shank length [m]
 KNEE_STOP = 0.2  # knee range starts here [rad]

@@ -26,9 +26,10 @@ SCRIPT = textwrap.dedent(
     import mppi_jax as mj
     robot = mj.load_robot("planar_leg")
     out = {"devices": jax.device_count()}
+    task = mj.robots.planar_leg.goal_task(robot)
     for k in (1, 2):
         ctrl = mj.make_controller(
-            robot, mj.ControllerConfig(num_samples=16, horizon=3, sample_devices=k)
+            robot, task, mj.ControllerConfig(num_samples=16, horizon=3, sample_devices=k)
         )
         p = ctrl.make_params(goal=(0.03, 0.63))
         st = ctrl.init(p, robot.q0, jax.random.PRNGKey(0))
@@ -39,7 +40,8 @@ SCRIPT = textwrap.dedent(
             taus.append(np.asarray(o.tau_star).tolist())
         out[str(k)] = {"tau": taus, "compiled": ctrl.step._cache_size()}
     try:
-        mj.ControllerConfig(num_samples=15, horizon=3, sample_devices=2)
+        cfg = mj.ControllerConfig(num_samples=15, horizon=3, sample_devices=2)
+        mj.make_controller(robot, task, cfg)
     except ValueError as e:
         out["error"] = str(e)
     print("RESULT" + json.dumps(out))
@@ -76,5 +78,7 @@ def test_indivisible_sample_count_is_refused(two_devices):
 def test_bad_sample_devices():
     with pytest.raises(ValueError, match="sample_devices"):
         mj.ControllerConfig(sample_devices=0)
+    robot = mj.load_robot("planar_leg")
+    task = mj.robots.planar_leg.goal_task(robot)
     with pytest.raises(ValueError, match=r"sample_devices=4, but jax.devices\(\) has 1"):
-        mj.ControllerConfig(sample_devices=4)
+        mj.make_controller(robot, task, mj.ControllerConfig(sample_devices=4))

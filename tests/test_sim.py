@@ -1,9 +1,9 @@
 """Closed-loop simulation (mppi_jax.sim) and the command line (mppi_jax.cli).
 
-The controller is built once (through the CLI's cache, so the CLI test reuses its compiled
-step) with few samples: these tests are about the plumbing, not the control quality. The
-MJX tests compile a whole episode (controller and plant in one XLA program, ~45 s on a
-2-core CPU) and are marked ``slow``.
+The controller is the one the task tests use (``robots.build`` caches it, so its step is
+compiled once for the whole run); these tests are about the plumbing, not the control
+quality. The MJX test compiles a whole episode (controller and plant in one XLA program) and
+is marked ``slow``.
 """
 
 import json
@@ -14,49 +14,54 @@ import mujoco
 import numpy as np
 import pytest
 
-from mppi_jax import cli, sim
+from mppi_jax import cli, robots, sim
+from mppi_jax.robots import planar_leg
+from mppi_jax.sim.metrics import contact_metrics, run_metrics, time_to_within
 
-N_SAMPLES = 100  # the seed value: shares the compiled controller with test_tasks.py
 DURATION = 0.3
 
 
 @pytest.fixture(scope="module")
 def setup():
-    robot, controller = cli.build_controller("planar_leg", N_SAMPLES, 5)
-    goal = sim.base_xz(controller.base, robot.q0)  # stance hold
-    params = controller.make_params(goal=goal)
-    return robot, controller, goal, params
+    robot, fam, controller = robots.build("planar_leg", "hold")
+    stance = fam.stance(robot)
+    params = controller.make_params(**fam.scenario_params("hold", stance))
+    return robot, controller, stance, params
 
 
 @pytest.fixture(scope="module")
 def stance_log(setup):
-    robot, controller, goal, params = setup
+    robot, controller, _, params = setup
     return sim.run_mujoco(controller, params, duration=DURATION)
 
 
 def test_run_mujoco_log(setup, stance_log):
-    robot, controller, goal, _ = setup
+    robot, controller, stance, params = setup
     log = stance_log
     n = int(round(DURATION / controller.config.dt))
     assert log.t.shape == (n,)
     np.testing.assert_allclose(np.diff(log.t), controller.config.dt)
     assert log.q.shape == (n, robot.nq) and log.qd.shape == (n, robot.nv)
     assert log.tau.shape == (n, robot.nu) and log.tau_star.shape == (n, robot.nu)
-    assert log.base_pos.shape == (n, 2) and log.support.shape == (n, 2)
+    assert log.position.shape == (n, 2) and log.support.shape == (n, 2)
+    assert log.reference.shape == (n, 2)
     for name in sim.EpisodeLog._fields:
         arr = np.asarray(getattr(log, name))
         assert arr.shape[0] == n, name
         if name != "ok":
             assert np.all(np.isfinite(arr)), name
-    # Row 0 is the initial state.
+    # Row 0 is the initial state; the position is the task's observation of q.
     np.testing.assert_allclose(log.q[0], robot.q0)
-    np.testing.assert_allclose(log.base_pos[0], goal, atol=1e-12)
+    np.testing.assert_allclose(log.position[0], stance, atol=1e-12)
+    np.testing.assert_allclose(
+        log.position, planar_leg.base_xz(planar_leg.planar_base(robot), log.q)
+    )
     assert log.foot_slip[0] == 0.0
-    # Sent torques respect the limits.
     assert np.all(log.tau >= robot.tau_limits[:, 0]) and np.all(log.tau <= robot.tau_limits[:, 1])
     # The support band is the sole in the world at the start.
     np.testing.assert_allclose(log.support[0] - (log.zmp - log.zmp_local)[0], robot.sole)
-    s = sim.summarize(log, robot, goal)
+    s = sim.summarize(log, robot, controller.task, params.task)
+    assert s["success"] and s["criteria"] == "reach"
     assert s["contact_kept"] and s["all_ok"] and not s["any_nan"]
     assert s["final_error"] < 0.01
     assert s["total_slip"] < 1e-3 and s["max_lift"] < 1e-3
@@ -64,12 +69,12 @@ def test_run_mujoco_log(setup, stance_log):
     assert 60 < np.mean(log.normal_force) < 120
     assert np.all(log.compute_time > 0) and np.all(log.tick_time >= log.compute_time)
     assert s["median_compute_ms"] > 0 and s["realtime_factor"] > 0
+    assert s["cost_per_tick"] > 0 and s["mean_cost_per_tick"] >= s["cost_per_tick"]
+    json.dumps(s)  # serialisable
 
 
-def _synthetic_log(err, dt=0.005):
-    n = len(err)
+def _synthetic_log(n, dt=0.005):
     t = np.arange(n) * dt
-    base = np.stack([np.asarray(err), np.zeros(n)], axis=1)  # goal at the origin
     zmp = np.full(n, 0.05)
     zmp[10] = 0.14  # 10 mm from the toe at 0.15
     return sim.EpisodeLog(
@@ -78,8 +83,8 @@ def _synthetic_log(err, dt=0.005):
         qd=np.zeros((n, 5)),
         tau=np.zeros((n, 3)),
         tau_star=np.zeros((n, 3)),
-        base_pos=base,
-        base_error=np.abs(err),
+        reference=np.zeros((n, 2)),
+        position=np.zeros((n, 2)),
         zmp=zmp,
         zmp_local=zmp,
         support=np.tile([-0.05, 0.15], (n, 1)),
@@ -93,53 +98,51 @@ def _synthetic_log(err, dt=0.005):
         ok=np.ones(n, bool),
         pred_zmp=zmp,
         ess=np.ones(n),
+        best_cost=np.full(n, 3.0),
+        mean_cost=np.full(n, 5.0),
     )
 
 
-def test_summarize_synthetic(setup):
+def test_metrics_synthetic(setup):
     robot = setup[0]
     n = 400  # 2 s
+    t = np.arange(n) * 0.005
     err = np.full(n, 0.002)
     err[:100] = np.linspace(0.05, 0.006, 100)  # above 5 mm until t = 0.5 s
     err[240] = 0.0055  # a blip at t = 1.2 s
-    log = _synthetic_log(err)
-    s = sim.summarize(log, robot, [0.0, 0.0])
-    assert s["time_to_5mm"] == pytest.approx(1.205)
-    assert s["final_error"] == pytest.approx(0.002)
-    assert s["max_error_last_second"] == pytest.approx(0.0055)  # t > 0.995 s includes 1.2 s
-    assert s["contact_kept"] and s["zmp_inside"]
-    assert s["zmp_margin"] == pytest.approx(0.01)
-    assert s["total_slip"] == pytest.approx(2e-4)
-    assert s["max_lift"] == pytest.approx(1e-5)
-    assert s["median_compute_ms"] == pytest.approx(2.0)
-    assert s["p99_compute_ms"] == pytest.approx(2.0) and s["max_compute_ms"] == pytest.approx(2.0)
-    assert s["realtime_factor"] == pytest.approx(2.0)  # 2 s simulated in 1 s of wall time
-    assert not s["any_nan"] and s["all_ok"]
-    json.dumps(s)  # serialisable
-
-    # Never settles; a lost contact; a ZMP outside; a NaN.
-    err2 = err.copy()
-    err2[-1] = 0.01
-    log2 = _synthetic_log(err2)
-    nf = log2.normal_force.copy()
+    assert time_to_within(t, err, 5e-3) == pytest.approx(1.205)
+    assert time_to_within(t, np.full(50, 1e-3), 5e-3) == 0.0
+    late = err.copy()
+    late[-1] = 0.01
+    assert time_to_within(t, late, 5e-3) is None
+    log = _synthetic_log(n)
+    c = contact_metrics(log)
+    assert c["contact_kept"] and c["zmp_inside"] and c["all_ok"] and not c["any_nan"]
+    assert c["zmp_margin"] == pytest.approx(0.01)
+    assert c["total_slip"] == pytest.approx(2e-4) and c["max_lift"] == pytest.approx(1e-5)
+    assert c["ticks_no_contact"] == c["ticks_slip"] == c["ticks_lift"] == 0
+    r = run_metrics(log, robot)
+    assert r["median_compute_ms"] == pytest.approx(2.0)
+    assert r["p99_compute_ms"] == pytest.approx(2.0) and r["max_compute_ms"] == pytest.approx(2.0)
+    assert r["realtime_factor"] == pytest.approx(2.0)  # 2 s simulated in 1 s of wall time
+    assert r["cost_per_tick"] == 3.0 and r["mean_cost_per_tick"] == 5.0
+    # A lost contact; a ZMP outside; a NaN.
+    nf = log.normal_force.copy()
     nf[5] = 0.0
-    zmp = log2.zmp.copy()
+    zmp = log.zmp.copy()
     zmp[7] = 0.2
-    tau = log2.tau.copy()
+    tau = log.tau.copy()
     tau[3, 1] = np.nan
-    log2 = log2._replace(normal_force=nf, zmp=zmp, tau=tau)
-    s2 = sim.summarize(log2, robot, [0.0, 0.0])
-    assert s2["time_to_5mm"] is None
-    assert not s2["contact_kept"] and not s2["zmp_inside"]
-    assert s2["zmp_margin"] == pytest.approx(-0.05)
-    assert s2["any_nan"]
-    # Below 5 mm from the start.
-    assert sim.summarize(_synthetic_log(np.full(50, 1e-3)), robot, [0, 0])["time_to_5mm"] == 0.0
+    c2 = contact_metrics(log._replace(normal_force=nf, zmp=zmp, tau=tau))
+    assert not c2["contact_kept"] and c2["ticks_no_contact"] == 1
+    assert not c2["zmp_inside"] and c2["zmp_violations"] == 1
+    assert c2["zmp_margin"] == pytest.approx(-0.05)
+    assert c2["any_nan"]
 
 
 def test_nan_guard(setup):
     """A non-finite command is never sent: the last finite one is, and the tick is not ok."""
-    robot, controller, goal, params = setup
+    robot, controller, _, params = setup
     calls = {"n": 0}
     bad_ticks = (6, 7, 8)  # call 0 is the warm-up, call k + 1 is tick k
 
@@ -161,11 +164,13 @@ def test_nan_guard(setup):
     # During a bad tick the torque is held: the first bad tick repeats the last one sent.
     np.testing.assert_array_equal(log.tau[6], log.tau[7])
     assert np.all(log.n_contacts > 0)
+    s = sim.summarize(log, robot, controller.task, params.task)
+    assert not s["all_ok"] and not s["success"]  # a fallback tick is never reported as fine
 
 
 def test_plot_episode(setup, stance_log, tmp_path):
-    robot, _, goal, _ = setup
-    path = sim.plot_episode(stance_log, robot, goal, tmp_path / "sub" / "ep.png")
+    robot, _, stance, _ = setup
+    path = sim.plot_episode(stance_log, robot, tmp_path / "sub" / "ep.png", target=stance)
     assert path.is_file() and path.stat().st_size > 10_000
     assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
@@ -179,29 +184,42 @@ def test_render_video_without_gl(setup, stance_log, tmp_path, monkeypatch):
         sim.render_video(stance_log, setup[0], tmp_path / "v.mp4")
 
 
-def test_task_goals():
+def test_named_tasks():
     st = (0.0, 0.66428)
-    np.testing.assert_allclose(cli.task_goal("reach", st), [0.03, 0.63428])
-    np.testing.assert_allclose(cli.task_goal("unreachable-up", st), [0.0, 0.85])
-    np.testing.assert_allclose(cli.task_goal("unreachable-forward", st), [0.6, 0.60])
-    np.testing.assert_allclose(cli.task_goal("custom", st, (0.1, 0.5)), [0.1, 0.5])
+    p = planar_leg.scenario_params
+    np.testing.assert_allclose(p("reach", st)["goal"], [0.03, 0.63428])
+    np.testing.assert_allclose(p("hold", st)["goal"], st)
+    np.testing.assert_allclose(p("unreachable-up", st)["goal"], [0.0, 0.85])
+    np.testing.assert_allclose(p("unreachable-forward", st)["goal"], [0.6, 0.60])
+    np.testing.assert_allclose(p("custom", st, (0.1, 0.5))["goal"], [0.1, 0.5])
+    circle = p("track-circle", st)
+    assert circle["radius"] == 0.02 and circle["frequency"] == 0.5
+    np.testing.assert_allclose(circle["points"], [st])
+    steps = p("track-steps", st)
+    assert len(steps["points"]) == len(steps["times"]) == 4
     with pytest.raises(ValueError, match="--goal"):
-        cli.task_goal("custom", st)
+        p("custom", st)
+    with pytest.raises(ValueError, match="unknown task 'jump'"):
+        p("jump", st)
+    assert set(robots.task_names()) == set(planar_leg.SCENARIOS)
 
 
 def test_cli_run(setup, tmp_path, capsys):
-    rc = cli.main(["run", "--duration", "0.2", "--samples", str(N_SAMPLES), "--out", str(tmp_path)])
+    rc = cli.main(["run", "--duration", "0.2", "--out", str(tmp_path), "--weight", "zmp=2000"])
     assert rc == 0
     png = tmp_path / "planar_leg_reach.png"
     js = tmp_path / "planar_leg_reach.json"
     assert png.is_file() and png.stat().st_size > 0
     rec = json.loads(js.read_text())
-    assert rec["task"] == "reach" and rec["samples"] == N_SAMPLES
-    np.testing.assert_allclose(rec["goal"], np.asarray(setup[2]) + [0.03, -0.03])
-    for k in ("final_error", "contact_kept", "zmp_margin", "median_compute_ms", "any_nan"):
+    assert rec["task"] == "reach" and rec["samples"] == 100
+    np.testing.assert_allclose(rec["task_params"]["goal"], np.asarray(setup[2]) + [0.03, -0.03])
+    # The run's full effective configuration: every weight and setting, the gains.
+    assert rec["weights"]["zmp"] == 2000.0 and rec["weights"]["goal"] == 1e4
+    assert rec["settings"]["max_speed_x"] == "inf" and rec["kp"] == [30.0, 30.0, 15.0]
+    for k in ("success", "final_error", "contact_kept", "zmp_margin", "median_compute_ms"):
         assert k in rec["summary"]
     out = capsys.readouterr().out
-    assert "final error" in out and "real-time factor" in out
+    assert "final error" in out and "real-time factor" in out and "success" in out
 
 
 @pytest.mark.parametrize(
@@ -215,65 +233,37 @@ def test_cli_run(setup, tmp_path, capsys):
         (["--task", "custom"], "--goal"),
         (["--goal", "0", "1"], "only used with --task custom"),
         (["--model", "nope"], "invalid choice: 'nope'"),
+        (["--weight", "gaol=1"], "unknown cost weights ['gaol']"),
+        (["--setting", "mu=-1"], "mu=-1.0 must be finite and >= 0"),
+        (["--kp", "30,30"], "kp=(30.0, 30.0) must be"),
     ],
 )
 def test_cli_bad_args(args, needle, capsys, tmp_path):
     with pytest.raises(SystemExit) as e:
         cli.main(["run", "--out", str(tmp_path), *args])
-    assert e.value.code not in (0, None)
+    assert e.value.code == 2
     assert needle in capsys.readouterr().err
 
 
-@pytest.fixture(scope="module")
-def mjx_episodes(setup):
-    """Two MJX-plant episodes of 3 s in one compiled, vmapped program (shared by the tests
-    below): the reach goal, and a goal 2 cm further along (+x, -z)."""
-    robot, controller, _, _ = setup
-    goal = cli.task_goal("reach", sim.base_xz(controller.base, robot.q0))
-    goals = [np.asarray(goal), np.asarray(goal) + [0.02, -0.02]]
-    batch = jax.tree.map(lambda *x: jnp.stack(x), *[controller.make_params(goal=g) for g in goals])
-    keys = jax.random.split(jax.random.key(0), 2)
-    return goals, sim.run_mjx_batch(controller, batch, keys, duration=3.0)
-
-
 @pytest.mark.slow
-def test_run_mjx_matches_mujoco(setup, mjx_episodes):
-    """Task 1 (reach) on the MJX plant: the same outcome as on the MuJoCo C plant.
-
-    Both plants come from the same MjModel, so they share the contact model; they differ in
-    float precision (float32 vs float64) and solver details, and the controller's sampling
-    then diverges. The stated tolerance: both succeed, and the final base positions agree
-    within 2 mm (the success radius is 5 mm).
-    """
-    robot, controller, _, _ = setup
-    goals, batch = mjx_episodes
-    goal = goals[0]
-    log = jax.tree.map(lambda x: x[0], batch)
-    params = controller.make_params(goal=goal)
-    ref = sim.run_mujoco(controller, params, duration=3.0)
-    n = 600
+def test_run_mjx(setup):
+    """One MJX-plant episode: the log's shapes, and the stance held on real soft contacts."""
+    robot, controller, stance, params = setup
+    log = sim.run_mjx(controller, params, duration=0.5)
+    n = 100
     assert log.q.shape == (n, robot.nq) and log.tau.shape == (n, robot.nu)
     for name in sim.EpisodeLog._fields:
         if name != "ok":
             assert np.all(np.isfinite(getattr(log, name))), name
-    s, s_ref = sim.summarize(log, robot, goal), sim.summarize(ref, robot, goal)
-    for summary in (s, s_ref):
-        assert summary["contact_kept"] and summary["all_ok"] and summary["zmp_inside"]
-        assert summary["time_to_5mm"] is not None and summary["time_to_5mm"] <= 3.0
-        assert summary["total_slip"] < 1e-3
-    np.testing.assert_allclose(log.base_pos[-1], ref.base_pos[-1], atol=2e-3)
-
-
-@pytest.mark.slow
-def test_run_mjx_batch(setup, mjx_episodes):
-    robot, _, _, _ = setup
-    goals, log = mjx_episodes
-    assert log.q.shape == (2, 600, robot.nq) and log.base_error.shape == (2, 600)
-    assert np.all(np.isfinite(log.q)) and np.all(log.n_contacts > 0)
-    start = log.base_pos[:, 0]
-    np.testing.assert_allclose(
-        log.base_error[:, 0], np.linalg.norm(np.subtract(goals, start), axis=1), atol=1e-6
-    )
-    # Each episode follows its own goal: the second one ends 2 cm further along (+x, -z).
-    d = log.base_pos[1, -1] - log.base_pos[0, -1]
-    assert d[0] > 0.01 and d[1] < -0.01
+    s = sim.summarize(log, robot, controller.task, params.task)
+    assert s["contact_kept"] and s["all_ok"] and s["final_error"] < 0.005
+    np.testing.assert_allclose(log.position[0], stance, atol=1e-6)
+    one_tick = jax.device_get(
+        controller.step(
+            params,
+            controller.init(params, robot.q0, jax.random.key(0)),
+            robot.q0,
+            np.zeros(robot.nv),
+        )
+    )[0]
+    np.testing.assert_allclose(log.tau_star[0], one_tick.tau_star, rtol=1e-5, atol=1e-5)

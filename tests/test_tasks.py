@@ -99,7 +99,7 @@ def _task2_criteria(robot, log, s, fall_drop):
     floor = z0 - fall_drop if fall_drop is not None else 0.5 * z0
     assert np.all(log.position[:, 1] > floor)  # no fall
     closest = np.array([s["closest_x"], s["closest_z"]])
-        last_second = log.t >= log.t[-1] - 1.0
+    last_second = log.t >= log.t[-1] - 1.0
     dist = np.linalg.norm(log.position[last_second] - closest, axis=1)
     assert np.all(dist < SETTLE_TOL), dist.max()
 

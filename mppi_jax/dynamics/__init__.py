@@ -42,10 +42,3 @@ __all__ = [
     "com_and_frames",
     "validate_state",
 ]
-
-# Transitional names for mppi_jax.controller and mppi_jax.governor, which import these from
-# the old module (they are callable inside a trace, as those were). Remove once both use the
-# public names above.
-_contact_frame = contact_frame
-_static_torques = static_torques
-_com_and_frames = com_and_frames

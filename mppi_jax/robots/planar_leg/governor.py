@@ -100,8 +100,7 @@ def make_projector(robot, base: PlanarBase) -> Projector:
     if len(act) != 3:
         raise ValueError(f"the governor needs a 3-joint planar leg; {robot.name} has {len(act)}.")
     jnt = m.dof_jntid
-    q_lo = np.where(m.jnt_limited[jnt], m.jnt_range[jnt, 0], -np.inf)[act]
-    q_hi = np.where(m.jnt_limited[jnt], m.jnt_range[jnt, 1], np.inf)[act]
+    q_lo, q_hi = robot.dof_range[act, 0], robot.dof_range[act, 1]
     qadr = [int(m.jnt_qposadr[jnt[i]]) for i in act]
     site = 0  # the first contact site: the foot
     heel, toe = robot.sole
@@ -120,7 +119,7 @@ def make_projector(robot, base: PlanarBase) -> Projector:
         at = {qadr[0]: h, qadr[1]: k, qadr[2]: -(h + k)}
         zero = jnp.zeros((), dtype)
         q = jnp.stack([jnp.asarray(at.get(i, zero), dtype) for i in range(robot.nq)])
-        com, frames = dynamics._com_and_frames(robot, q)  # slides (and pitch) at zero
+        com, frames = dynamics.com_and_frames(robot, q)  # slides (and pitch) at zero
         s = frames[site][0]
         shift = foot_xz - jnp.stack([s[0], s[2]])
         p = jnp.asarray(origin, dtype) + shift
@@ -162,7 +161,7 @@ def make_projector(robot, base: PlanarBase) -> Projector:
         q = jnp.asarray(q)
         goal = jnp.asarray(goal, dtype)
         # Where the foot stands now (its contact site), at the measured pose.
-        s = dynamics._com_and_frames(robot, q)[1][site][0]
+        s = dynamics.com_and_frames(robot, q)[1][site][0]
         foot_xz = jnp.stack([s[0], s[2]])
         lo = jnp.asarray(q_lo[:2], dtype) + joint_margin
         hi = jnp.asarray(q_hi[:2], dtype) - joint_margin

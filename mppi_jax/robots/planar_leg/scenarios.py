@@ -45,7 +45,7 @@ def _custom(st, goal):
     return {"goal": np.asarray(goal, float)}
 
 
-#: The circle: 2 cm radius at 0.5 Hz, through the stance (its centre 2 cm behind it).
+#: The circle: 2 cm radius at 0.5 Hz, through the stance, its centre 2 cm in front of it.
 CIRCLE = {"radius": 0.02, "frequency": 0.5}
 #: The step goals: a 2 cm square down and forward of the stance, back at the stance, 2 s each.
 STEPS = {
@@ -79,7 +79,7 @@ SCENARIOS = {
             "track-circle",
             "track",
             6.0,
-            "track a circle of 2 cm radius at 0.5 Hz through the stance",
+            "track a circle of 2 cm radius at 0.5 Hz through the stance, in front of it",
             lambda st, goal: {"points": [np.asarray(st, float)], **CIRCLE},
         ),
         Scenario(

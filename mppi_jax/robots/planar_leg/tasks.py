@@ -180,10 +180,8 @@ def leg_cost(robot: Robot, base: PlanarBase, *, zmp: str = "smooth", feedforward
     zmp_term = costs.zmp_smooth if zmp == "smooth" else costs.zmp_indicator
     free = base.free_pitch
     m = robot.mj_model
-    jnt = m.dof_jntid
     # Joint ranges per dof applied to q: hinges and slides only (nq == nv, planar_base checks).
-    q_lo = np.where(m.jnt_limited[jnt], m.jnt_range[jnt, 0], -np.inf)
-    q_hi = np.where(m.jnt_limited[jnt], m.jnt_range[jnt, 1], np.inf)
+    q_lo, q_hi = robot.dof_range[:, 0], robot.dof_range[:, 1]
     total_mass = float(np.sum(m.body_mass))
     heel, toe = robot.sole
 

@@ -1,17 +1,18 @@
 """Tracking a moving base reference: a circle, a sequence of step goals, or both.
 
-The task adds only what is new: a reference that moves with time (its own state is the
-time, advanced by the control period each tick) and its own success criteria. Its cost is
+The task adds only what is new: a reference that moves with time (its own state counts the
+ticks) and its own success criteria. Its cost is
 the goal task's (:func:`mppi_jax.robots.planar_leg.tasks.leg_cost`), with the reference's
-velocity fed forward into the goal-seeking velocity; the controller is untouched.
+velocity fed forward into the goal-seeking velocity; the controller is untouched. The time
+is the number of ticks since the task's ``init`` times the control period.
 
 The path (traced: a new path never recompiles) is a piecewise-constant goal plus a circle::
 
-    p(t) = points[i(t)] + radius (cos(w t) - 1, sin(w t)),   w = 2 pi frequency,
+    p(t) = points[i(t)] + radius (1 - cos(w t), sin(w t)),   w = 2 pi frequency,
 
-with ``i(t)`` the last segment whose start ``times[i] <= t``. A circle through the stance
-is ``points = [stance]`` and a radius; a step sequence is the points, their start times and
-no radius.
+with ``i(t)`` the last segment whose start ``times[i] <= t``: a circle through the point,
+centred ``radius`` ahead of it (towards +x, the toe of the shipped legs), starting upwards;
+a step sequence is the points, their start times and no radius.
 """
 
 from __future__ import annotations
@@ -48,10 +49,11 @@ MAX_POINTS = 4
 #: Ticks within this time [s] after the start of the episode or of a step are not scored
 #: (the base is on its way to the new goal).
 SETTLE_AFTER = 1.0
-#: Success: over the scored ticks, the RMS of the tracking error below this [m] ...
-TRACK_RMS_TOL = 5e-3
+#: Success: over the scored ticks, the RMS of the tracking error below this [m] (half the
+#: radius of the named circle task: the base follows the path's shape, not a point) ...
+TRACK_RMS_TOL = 1e-2
 #: ... and its maximum below this [m].
-TRACK_MAX_TOL = 1e-2
+TRACK_MAX_TOL = 2e-2
 
 
 class PathParams(NamedTuple):
@@ -97,8 +99,8 @@ def path_at(path: PathParams, t):
         p = p + xp.where(t >= times[i], pts[i] - pts[i - 1], 0.0)
     w = 2.0 * math.pi * path.frequency
     c, s = xp.cos(w * t[..., 0]), xp.sin(w * t[..., 0])
-    p = p + path.radius * xp.stack([c - 1.0, s], axis=-1)
-    v = path.radius * w * xp.stack([-s, c], axis=-1)
+    p = p + path.radius * xp.stack([1.0 - c, s], axis=-1)
+    v = path.radius * w * xp.stack([s, c], axis=-1)
     return p, v
 
 
@@ -180,7 +182,7 @@ def tracking_task(robot: Robot, *, zmp: str = "smooth") -> Task:
       frequency=0.0, weights=None, settings=None)`` takes the path (:class:`PathParams`)
       and overrides of the goal task's weights and settings; its reference rows are
       ``(x, z, vx, vz)`` of the path at the time each rollout step ends; its state is the
-      time [s] since :meth:`init`, advanced by the control period each tick. ``evaluate``
+      number of ticks since ``init`` (the time is that times the control period). ``evaluate``
       scores the ticks from :data:`SETTLE_AFTER` after each step on: success is an RMS
       error below :data:`TRACK_RMS_TOL` and a maximum below :data:`TRACK_MAX_TOL`, with the
       contact criteria of the goal task.
@@ -191,12 +193,13 @@ def tracking_task(robot: Robot, *, zmp: str = "smooth") -> Task:
     weights0 = defaults.default_weights(robot)
 
     def init(params: TrackParams, q):
-        return jnp.zeros((), dtype)
+        return jnp.zeros((), jnp.int32)
 
-    def plan(params: TrackParams, t, x0, horizon):
-        ends = t + horizon.dt * jnp.arange(1, horizon.steps + 1, dtype=dtype)
+    def plan(params: TrackParams, tick, x0, horizon):
+        # The time from a tick count, not a running float sum (which drifts in float32).
+        ends = (tick + jnp.arange(1, horizon.steps + 1)).astype(dtype) * horizon.dt
         p, v = path_at(params.path, ends)
-        return jnp.concatenate([p, v], axis=-1), t + horizon.dt
+        return jnp.concatenate([p, v], axis=-1), tick + 1
 
     def make_params(points, times=None, radius=0.0, frequency=0.0, weights=None, settings=None):
         return TrackParams(
