@@ -200,7 +200,9 @@ class Controller(NamedTuple):
         :class:`ControllerParams` (the task's part from ``task.make_params(**task_kw)``).
       cost_terms: jitted ``cost_terms(params, state, q, qd, u) -> {name: (T,)}``: the
         weighted cost terms of one rollout of the corrections ``u`` ``(T, nu)`` from
-        ``(q, qd)`` (e.g. ``state.mppi.mean``), for logs; it changes no state.
+        ``(q, qd)`` (e.g. ``state.mppi.mean``), for logs; it changes no state. The terminal
+        terms are 0 but at the last step (a name they share with a stage term gets
+        `` (terminal)`` appended).
       defaults: the default ``sigma`` ``(nu,)`` and ``temperature`` of ``make_params``.
     """
 
@@ -326,7 +328,7 @@ def make_controller(
                 at_end = (k == T - 1).astype(dtype)
                 named = {n: w[n] * v for n, v in stage.items()}
                 for n, v in last.items():
-                    named[f"{n} (terminal)"] = at_end * w[n] * v
+                    named[n if n not in named else f"{n} (terminal)"] = at_end * w[n] * v
                 return x1, named
             c = weighted_sum(stage, w) + jnp.where(k == T - 1, weighted_sum(last, w), 0.0)
             return x1, (c, cq.support_distance > 0)

@@ -32,6 +32,10 @@ gradient, so ``optax.sgd(1.0)`` reproduces the plain update). Samples whose tota
 finite (NaN or inf) get weight exactly 0; if no sample is finite the mean (and the optimizer
 state) is left unchanged.
 
+The module is long (about 740 lines, 300 of them docstrings) because it is one algorithm
+with its whole contract: two weightings, the optional optax update, the split over devices,
+and the validation that names every bad value. It imports nothing else of the package.
+
 Units: controls, ``eps``, ``sigma``, ``u_min`` and ``u_max`` are in the units of the
 control (N m for joint torques); costs and ``lambda`` are in the (dimensionless) units of the
 user's cost.

@@ -112,7 +112,7 @@ def test_cost_is_the_weighted_sum_of_named_terms(rail):
     u = 0.5 * jax.random.normal(jax.random.key(3), (ctrl.config.horizon, robot.nu))
     terms = ctrl.cost_terms(params, state, q, qd, u)
     assert {"goal", "velocity", "zmp", "unilateral", "friction", "limits"} <= set(terms)
-    assert "terminal (terminal)" in terms
+    assert "terminal" in terms and "pitch" not in terms  # the rail's pitch is held
     for name, v in terms.items():
         assert v.shape == (ctrl.config.horizon,) and np.all(np.isfinite(v)), name
     # Doubling one weight doubles its term and nothing else.

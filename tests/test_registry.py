@@ -28,16 +28,18 @@ def test_smoke(family, model, task):
     params = controller.make_params(**fam.scenario_params(task, stance, goal))
     state = controller.init(params, robot.q0, jax.random.key(0))
     q, qd = np.asarray(robot.q0, np.float32), np.zeros(robot.nv, np.float32)
+    sizes = []
     for _ in range(20):
         out, state = controller.step(params, state, q, qd)
         q, qd = np.asarray(out.q_des), np.asarray(out.qd_des)
+        sizes.append(controller.step._cache_size())
     assert out.ok
     assert out.tau_star.shape == (robot.nu,) and out.q_des.shape == (robot.nq,)
     assert out.qd_des.shape == (robot.nv,) and out.reference.ndim == 1
     for name, value in out._asdict().items():
         assert np.all(np.isfinite(np.asarray(value))), name
     assert np.all(np.abs(np.asarray(out.tau_star)) <= robot.tau_limits[:, 1] + 1e-4)
-    assert controller.step._cache_size() == 1  # 20 ticks, one program
+    assert sizes[-1] == sizes[0]  # 20 ticks, no recompilation
 
 
 def test_unknown_family_is_named(tmp_path):
