@@ -8,7 +8,7 @@ The layers, bottom up: the robot (:mod:`.robot`), its contact-consistent dynamic
 closed loops (:mod:`.sim`), sweeps (:mod:`.sweep`) and the command line (:mod:`.cli`).
 """
 
-from mppi_jax import costs, mppi, robots, task
+from mppi_jax import costs, mppi, robots, sim, task
 from mppi_jax.contact import contact_quantities, support_distance
 from mppi_jax.controller import (
     Controller,
@@ -61,6 +61,7 @@ __all__ = [
     "mppi",
     "rigid_body_terms",
     "robots",
+    "sim",
     "static_torques",
     "step",
     "support_distance",

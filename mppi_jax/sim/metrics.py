@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from mppi_jax.controller import ControllerParams
 from mppi_jax.robot import Robot
 from mppi_jax.sim.log import EpisodeLog
 
@@ -145,10 +146,13 @@ def summarize(log: EpisodeLog, robot: Robot, task, params) -> dict:
       log: one episode (no batch axis).
       robot: the robot.
       task: the controller's :class:`mppi_jax.types.Task`.
-      params: the task's parameters the episode ran with (``ControllerParams.task``).
+      params: the parameters the episode ran with: the controller's
+        (:class:`mppi_jax.ControllerParams`) or their ``task`` part.
 
     Returns:
       The union of :func:`run_metrics`, :func:`contact_metrics` and ``task.evaluate``
       (which holds ``success``).
     """
+    if isinstance(params, ControllerParams):
+        params = params.task
     return {**run_metrics(log, robot), **contact_metrics(log), **task.evaluate(log, params)}

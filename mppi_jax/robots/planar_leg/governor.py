@@ -18,18 +18,18 @@ The holdable set, in the leg's joint angles ``theta = (hip, knee)`` with the bas
     equilibrium has a free direction that can put the ZMP anywhere, so only the joint
     ranges bound the set there.
 
-Method (deliberately not :mod:`mppi_jax.reach`'s, which is a grid search over the angles
-with MuJoCo C quantities and a linear feasibility test, so that Task 2's reference stays
-independent of the controller): a penalty formulation solved by damped, box-projected
-Gauss-Newton in the two angles, on the robot's kinematics (the closed forms of
-:mod:`mppi_jax.planar`, or MJX's for a model that is not a planar tree) and its forward-mode
-Jacobian. The residuals are the base position error ``p(theta) - goal``
+Method (deliberately not :mod:`~mppi_jax.robots.planar_leg.reach`'s, which is a grid search
+over the angles with MuJoCo C quantities and a linear feasibility test, so that Task 2's
+reference stays independent of the controller): a penalty formulation solved by damped,
+box-projected Gauss-Newton in the two angles, on the robot's kinematics (the closed forms of
+:mod:`mppi_jax.dynamics.planar`, or MJX's for a model that is not a planar tree) and its
+forward-mode Jacobian. The residuals are the base position error ``p(theta) - goal``
 and ``sqrt(penalty)`` times each violation of the linear (ankle range) and nonlinear (CoM)
 constraints; the hip and knee ranges are boxes and are enforced exactly by clipping. It is
-warm-started from the previous tick's angles (carried in the controller state), so a few
-iterations per tick suffice and a new goal is followed within a few ticks without any
-recompilation (the goal is traced). Jittable and vmappable (the sweeps vmap it over
-episodes).
+warm-started from the previous tick's angles (:class:`GovernorState`, the goal task's own
+state), so a few iterations per tick suffice and a new goal is followed within a few ticks
+without any recompilation (the goal is traced). Jittable and vmappable (the sweeps vmap it
+over episodes).
 """
 
 from __future__ import annotations
@@ -54,7 +54,7 @@ __all__ = [
 ]
 
 #: The governor's default parameters (see :class:`GovernorParams`).
-GOVERNOR_PARAMS = {"com_margin": 0.02, "joint_margin": 0.05, "ref_speed": float("inf")}
+GOVERNOR_PARAMS = {"com_margin": 0.02, "ref_speed": float("inf")}
 
 #: Weight of the squared constraint violations against the squared goal error; at the
 #: optimum a violation is about ``|p - goal| / penalty`` [m] (0.05 mm for a goal 0.5 m off).
@@ -216,13 +216,14 @@ class GovernorParams(NamedTuple):
     Attributes:
       com_margin: on a free-pitch base, how far inside the sole's edges the static CoM of
         the projected goal stays [m].
-      joint_margin: how far inside their ranges the joints of the projected pose stay [rad].
       ref_speed: the speed at which the reference moves towards the projected goal [m/s]
         (``inf``: it jumps there).
+
+    The joints of the projected pose stay as far inside their ranges as the joint-limit cost
+    asks (the goal task passes its ``limit_margin``), so that the two do not fight.
     """
 
     com_margin: jax.Array
-    joint_margin: jax.Array
     ref_speed: jax.Array
 
 
@@ -244,9 +245,10 @@ class Governor(NamedTuple):
     Attributes:
       init: ``init(q) -> GovernorState``: the warm start at the measured pose, the
         reference at the measured base position.
-      update: ``update(params, state, goal, q, dt) -> (reference (2,), state)``: the goal
-        projected onto what the leg can hold with its foot where it stands at ``q``, and the
-        reference moved towards it at ``params.ref_speed`` at most.
+      update: ``update(params, state, goal, q, dt, joint_margin) -> (reference (2,),
+        state)``: the goal projected onto what the leg can hold with its foot where it
+        stands at ``q`` (the joints ``joint_margin`` inside their ranges), and the reference
+        moved towards it at ``params.ref_speed`` at most.
       projector: the underlying :class:`Projector`.
     """
 
@@ -269,10 +271,8 @@ def make_governor(robot, base: PlanarBase, iters: int = 2) -> Governor:
         q = jnp.asarray(q)
         return GovernorState(angles=proj.angles0(q), point=base_xz(base, q))
 
-    def update(params: GovernorParams, state: GovernorState, goal, q, dt: float):
-        target, angles = proj.project(
-            goal, q, state.angles, params.com_margin, params.joint_margin, iters
-        )
+    def update(params: GovernorParams, state: GovernorState, goal, q, dt: float, joint_margin):
+        target, angles = proj.project(goal, q, state.angles, params.com_margin, joint_margin, iters)
         ref = state.point
         delta = target.astype(q.dtype) - ref
         n = jnp.sqrt(jnp.sum(jnp.square(delta)))

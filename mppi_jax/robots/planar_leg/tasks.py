@@ -343,7 +343,9 @@ def goal_task(
     def plan(params: GoalParams, state, x0, horizon):
         goal = params.goal
         if gov is not None:
-            goal, state = gov.update(params.governor, state, goal, x0.q, horizon.dt)
+            goal, state = gov.update(
+                params.governor, state, goal, x0.q, horizon.dt, params.cost.limit_margin
+            )
         return jnp.broadcast_to(goal, (horizon.steps, 2)), state
 
     def make_params(goal, weights=None, settings=None, governor=None) -> GoalParams:
