@@ -207,6 +207,7 @@ def test_init_rejects_bad_state(rail):
         ctrl.init(params, np.full(robot.nq, np.nan), jax.random.key(0))
 
 
+@pytest.mark.slow
 def test_joint_stop_paths_agree(robots):
     """joint_stops="always" (the held-joint model every tick, no lax.cond: what the sweeps use)
     gives the default "branch" path's command, at the stance and with the knee on its stop."""

@@ -107,6 +107,7 @@ def test_jcdot_matches_finite_difference(robots, name):
         assert _rel(terms.Jcdot_qd[i], ref) < 1e-6
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", MODELS)
 def test_jcdot_methods_agree(robots, name):
     """The analytic Jcdot qd (MJX's jac_dot) and the jvp of q -> Jc(q) qd agree to rounding,
@@ -431,6 +432,7 @@ def test_nan_under_jit_is_flagged(robots):
     assert out.ok[0] and not out.ok[1]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("model", ["planar_leg", "planar_leg_free"])
 def test_unrolled_and_lapack_solves_agree(model):
     """The unrolled Cholesky path (default) and jax.scipy.linalg's give the same Eq 3

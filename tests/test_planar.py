@@ -174,6 +174,7 @@ def test_non_planar_model_falls_back_to_mjx(tmp_path):
             assert _rel(terms.M, M) < TO_C_RTOL and _rel(terms.h, h) < TO_C_RTOL
 
 
+@pytest.mark.slow
 def test_terms_method_switch_gives_same_dynamics():
     """``terms="mjx"`` and the planar default give the same Eq 3 result."""
     with jax.enable_x64(True):

@@ -61,6 +61,7 @@ def two_devices():
     return json.loads(line[len("RESULT") :])
 
 
+@pytest.mark.slow
 def test_split_rollouts_match_one_device(two_devices):
     r = two_devices
     assert r["devices"] == 2
@@ -70,6 +71,7 @@ def test_split_rollouts_match_one_device(two_devices):
     assert r["1"]["compiled"] == 1 and r["2"]["compiled"] == 1
 
 
+@pytest.mark.slow
 def test_indivisible_sample_count_is_refused(two_devices):
     assert "num_samples=15 is not a multiple of the 2 devices" in two_devices["error"]
     assert "16 samples" in two_devices["error"]
