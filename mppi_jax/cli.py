@@ -163,11 +163,11 @@ def build_parser() -> argparse.ArgumentParser:
         help="keep XLA's default CPU threading (see mppi_jax.runtime; default: tuned)",
     )
     r.add_argument("--progress", action="store_true", help="print progress (mujoco plant)")
-    _add_sweep_parser(sub, MODELS)
+    _add_sweep_parser(sub, MODELS, TASKS)
     return p
 
 
-def _add_sweep_parser(sub, models) -> None:
+def _add_sweep_parser(sub, models, tasks) -> None:
     s = sub.add_parser(
         "sweep",
         help="run a grid of closed-loop MJX episodes (batched, sharded over devices) into a "
@@ -186,7 +186,14 @@ def _add_sweep_parser(sub, models) -> None:
         default=[None],
         help="T values (default: the model's, 5 on the rail, 6 on a free-pitch base)",
     )
-    s.add_argument("--sigma", type=_positive(float), nargs="+", default=[0.05])
+    s.add_argument(
+        "--sigma",
+        type=_positive(float),
+        nargs="+",
+        default=[None],
+        help="noise values, each a fraction of every torque limit (default: the model's "
+        "per-joint noise)",
+    )
     s.add_argument(
         "--temperature", type=_positive(float), nargs="+", default=[0.5], help="lambda values"
     )
@@ -216,11 +223,22 @@ def _add_sweep_parser(sub, models) -> None:
         help="grid over a cost weight (repeatable), e.g. goal=1e4,2e4",
     )
     s.add_argument(
+        "--setting",
+        action="append",
+        type=_weight_values,
+        default=[],
+        metavar="NAME=V1,V2",
+        help="grid over a cost setting or a governor parameter (repeatable; defaults.SETTINGS, "
+        "governor.GOVERNOR_PARAMS), e.g. max_speed=0.1,0.15",
+    )
+    s.add_argument(
         "--task",
         nargs="+",
         default=None,
         metavar="TASK",
-        help="task names: reach, unreachable-up, unreachable-forward [reach]",
+        help="named tasks: "
+        + ", ".join(t for t in tasks if t != "custom")
+        + " (an explicit goal: --goal) [reach]",
     )
     s.add_argument(
         "--goal",
@@ -492,9 +510,11 @@ def _sweep(args, parser) -> int:
                 parser.error(f"--configs {args.configs}: expected a JSON list of dicts")
             configs = sweep.configs_from_dicts(items)
         else:
-            weights = [{}]
+            weights, settings = [{}], [{}]
             for name, vals in args.weight:
                 weights = [dict(w, **{name: v}) for w in weights for v in vals]
+            for name, vals in args.setting:
+                settings = [dict(w, **{name: v}) for w in settings for v in vals]
             kw = {}
             if args.kp is not None:
                 kw["kp"] = args.kp
@@ -508,6 +528,7 @@ def _sweep(args, parser) -> int:
                 sigma=args.sigma,
                 temperature=args.temperature,
                 weights=weights,
+                settings=settings,
                 tasks=tasks,
                 goals=args.goal,
                 seeds=args.seeds,

@@ -186,10 +186,12 @@ def compiled_episode(controller, n_ticks: int, substeps: int, args, *, batch=Non
     Returns:
       ``(program, compile_s)``; ``compile_s`` is 0 on a cache hit.
     """
-    key = (controller, n_ticks, substeps, batch, mesh, _signature(args))
+    # A Controller holds a dict (its defaults) and cannot be hashed: it is keyed by its id,
+    # and the cache keeps it alive (so that the id is not reused).
+    key = (id(controller), n_ticks, substeps, batch, mesh, _signature(args))
     hit = _COMPILED.get(key)
     if hit is not None:
-        return hit, 0.0
+        return hit[1], 0.0
     fn = episode_fn(controller, n_ticks, substeps)
     kw = {}
     if batch is not None:
@@ -203,7 +205,7 @@ def compiled_episode(controller, n_ticks: int, substeps: int, args, *, batch=Non
     program = jax.jit(fn, **kw).lower(*args).compile()
     dt = time.perf_counter() - t0
     _COMPILES["n"] += 1
-    _COMPILED[key] = program
+    _COMPILED[key] = (controller, program)
     return program, dt
 
 
