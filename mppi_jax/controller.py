@@ -323,7 +323,7 @@ def make_controller(
             cq = contact_quantities(robot, out.wrench, frames)
             s = Step(k, x1, out, cq, u_k, tau, side if with_stops else None, frames)
             stage = task.stage_cost(tparams, ref_k, s)
-            last = task.terminal_cost(tparams, ref_k, s)
+            last = task.terminal_cost(tparams, ref_k, s, stage)
             if terms_out:
                 at_end = (k == T - 1).astype(dtype)
                 named = {n: w[n] * v for n, v in stage.items()}

@@ -158,8 +158,11 @@ class Task(NamedTuple):
         logged), and the task's new state.
       stage_cost: ``stage_cost(params, ref_k, step) -> {name: scalar}``: the unweighted cost
         terms of one rollout :class:`Step` against its row of the reference.
-      terminal_cost: ``terminal_cost(params, ref_k, step) -> {name: scalar}``: the terms
-        added at the last step of the horizon.
+      terminal_cost: ``terminal_cost(params, ref_k, step, stage) -> {name: scalar}``: the
+        terms added at the last step of the horizon; ``stage`` is that step's dict from
+        ``stage_cost``, to reuse rather than recompute (a recomputed term is the same math,
+        but XLA may then round one copy differently from the other, and a program's results
+        would depend on how it is sharded).
       make_params: ``make_params(**kw) -> params``: validated parameters, every leaf an
         array of the robot's float type.
       evaluate: ``evaluate(log, params) -> dict``: the task's metrics of one finished

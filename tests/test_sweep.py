@@ -5,10 +5,10 @@ One small grid (N=16, T=5, two sigmas, the reach task and the goal above the leg
 the tests through module-scoped fixtures. The tracking tasks compile a program of their own
 (another task is another program), so they have a separate test (slow). The multi-device
 and multi-process runs need their own processes (XLA_FLAGS must be set before jax is
-imported; jax.distributed once per process): two processes with two CPU devices each, and
-one process with two devices (their reference of the same layout), started when the first
-test that needs the sweep runs, so that they compile while this process does. Each compiled
-episode takes one to two minutes to build on this 2-core CPU.
+imported; jax.distributed once per process): two processes with two CPU devices each,
+started when the first test that needs the sweep runs, so that they compile while this
+process does; their rows must equal this process's one-device rows bit for bit. Each
+compiled episode takes one to two minutes to build on this 2-core CPU.
 """
 
 import json
@@ -119,24 +119,19 @@ def _wait(procs, out: Path, timeout=600):
 
 @pytest.fixture(scope="module")
 def background(tmp_path_factory):
-    """Runs started in the background: two processes x two CPU devices, one x two devices.
+    """Two processes (jax.distributed), each with two CPU devices, started in the background.
 
-    The two-process run (jax.distributed, each process sharding its chunks over its two
-    devices) covers the multi-device and the multi-process paths; the one-process run with
-    the same two devices and chunk is its reference of the same device layout (one more
-    compilation of the episode, about a minute here, while this process compiles its own).
+    One run covers both the multi-device path (each process shards its chunks over its two
+    devices) and the multi-process one: a separate two-device run would be one more
+    compilation of the episode (about a minute here).
     """
-    root = tmp_path_factory.mktemp("bg")
-    runs = {}
-    for name, n_proc in (("two_by_two", 2), ("one_by_two", 1)):
-        out = root / name
-        out.mkdir()
-        runs[name] = (out, _launch(out, n_proc=n_proc, n_dev=2, chunk=TWO_DEVICE_CHUNK))
-    yield runs
-    for _, procs in runs.values():
-        for p in procs:
-            if p.poll() is None:
-                p.kill()
+    out = tmp_path_factory.mktemp("bg") / "two_by_two"
+    out.mkdir()
+    procs = _launch(out, n_proc=2, n_dev=2, chunk=TWO_DEVICE_CHUNK)
+    yield out, procs
+    for p in procs:
+        if p.poll() is None:
+            p.kill()
 
 
 @pytest.fixture(scope="module")
@@ -507,11 +502,9 @@ def test_cross_check_mujoco_plant(swept, configs, index):
 
 
 def test_two_processes_two_devices_each(swept, background):
-    """Two processes x two devices: the rows of one process on the same two devices, bit for bit."""
-    out, procs = background["two_by_two"]
-    ref_out, ref_procs = background["one_by_two"]
+    """Two processes x two devices: the same rows as one device in one process, bit for bit."""
+    out, procs = background
     _wait(procs, out)
-    _wait(ref_procs, ref_out)
     parts = [sweep.read_rows(out / f"rows-p{i}.jsonl") for i in range(2)]
     assert [len(p) for p in parts] == [4, 4]
     for i in range(2):
@@ -521,9 +514,8 @@ def test_two_processes_two_devices_each(swept, background):
         assert all(r["chunk_size"] == TWO_DEVICE_CHUNK for r in parts[i])
     merged = sweep.read_rows(out / "rows.jsonl")  # written by process 0
     assert [r["index"] for r in merged] == list(range(8))
-    assert {r["key"] for r in merged} == {r["key"] for r in swept["result"].merged}
-    ref = _by_key(sweep.read_rows(ref_out / "rows.jsonl"))
-    assert len(ref) == 8 and all(r["n_devices"] == 2 and r["process"] == 0 for r in ref.values())
+    ref = _by_key(swept["result"].merged)
+    assert {r["key"] for r in merged} == set(ref)
     for r in merged:
         _same_episode_values(r, ref[r["key"]], rtol=0, atol=0)  # bit-identical
     # The merge step from the part files gives the same table.
@@ -533,22 +525,6 @@ def test_two_processes_two_devices_each(swept, background):
     assert meta["process_count"] == 2 and meta["process_index"] == 1
     assert meta["device_count"] == 4 and len(meta["local_devices"]) == 2
     assert json.loads((out / "meta.json").read_text())["share"] == 8
-
-
-@pytest.mark.xfail(
-    strict=True,
-    reason="the controller's step (mppi_jax.controller since ffe5549) compiles to other float "
-    "arithmetic in a one-device program than in a two-device SPMD program of the same "
-    "per-device batch (XLA CPU; tau_star, ess and mean_cost differ in the last bits at tick "
-    "0, the closed loop amplifies them); f92c614's sweep gave bit-identical rows here",
-)
-def test_two_devices_same_rows_as_one_device(swept, background):
-    """Chunks of 8 over two devices: the rows of chunks of 4 on one device, bit for bit."""
-    ref_out, ref_procs = background["one_by_two"]
-    _wait(ref_procs, ref_out)
-    ref = _by_key(swept["result"].merged)
-    for r in sweep.read_rows(ref_out / "rows.jsonl"):
-        _same_episode_values(r, ref[r["key"]], rtol=0, atol=0)
 
 
 @pytest.mark.slow

@@ -241,8 +241,9 @@ def leg_cost(robot: Robot, base: PlanarBase, *, zmp: str = "smooth", feedforward
             out["stop_press"] = costs.stop_press(s.u, s.stop_side, c.stop_margin)
         return out
 
-    def terminal_cost(params, ref, s):
-        return {"terminal": weighted_sum(track_terms(params, ref, s), params.weights)}
+    def terminal_cost(params, ref, s, stage):
+        track = {n: stage[n] for n in TRACK_TERMS if n in stage}
+        return {"terminal": weighted_sum(track, params.weights)}
 
     return stage_cost, terminal_cost
 
