@@ -254,6 +254,7 @@ def test_bad_run_arguments(configs, tmp_path):
         sweep.configs_from_dicts([{"sample": 16}])
 
 
+@pytest.mark.slow
 def test_rows(swept, configs):
     res = swept["result"]
     rows = res.merged
@@ -325,6 +326,7 @@ def test_rows(swept, configs):
     assert list(table[0]) == list(sweep.COLUMNS)
 
 
+@pytest.mark.slow
 def test_resume_loses_nothing_redoes_nothing(swept, configs):
     first, res = swept["first"], swept["result"]
     assert len(first) == 3  # the interrupted run kept the rows it had finished
@@ -343,6 +345,7 @@ def test_resume_loses_nothing_redoes_nothing(swept, configs):
     assert again.new_rows == 0 and again.skipped == 8 and sweep.compile_count() == n0
 
 
+@pytest.mark.slow
 def test_second_call_does_not_recompile(swept):
     """New traced values (sigma, lambda, gains, goal, weights, settings, seed): the same program."""
     n0 = sweep.compile_count()
@@ -369,6 +372,7 @@ def test_second_call_does_not_recompile(swept):
     assert not rows[0]["any_nan"]
 
 
+@pytest.mark.slow
 def test_report(swept):
     out = swept["out"]
     for name in ("heatmap_N_sigma.png", "heatmap_N_T.png", "compute_vs_N.png"):
@@ -427,6 +431,7 @@ def test_cheapest_picks_lowest_NT_then_time():
     assert sweep.cheapest([row(16, 5, False, 0.1)]) is None
 
 
+@pytest.mark.slow
 def test_cli_sweep_limit_then_rest(swept, tmp_path, capsys):
     """`mppi-leg sweep --limit 2` stops after 2 rows; the rerun adds the other 2 only."""
     out = tmp_path / "cli"
@@ -467,6 +472,7 @@ def test_cli_sweep_bad_args(args, needle, capsys, tmp_path):
 
 
 # Reach (sigma 0.03 seed 1, sigma 0.05 seed 0) and the goal above the leg (sigma 0.03 seed 1).
+@pytest.mark.slow
 @pytest.mark.parametrize("index", [1, 4, 3])
 def test_cross_check_mujoco_plant(swept, configs, index):
     """The MJX-plant row against the MuJoCo C plant's episode of the same configuration.
@@ -501,6 +507,7 @@ def test_cross_check_mujoco_plant(swept, configs, index):
     assert ref["ticks_no_contact"] == row["ticks_no_contact"] == 0
 
 
+@pytest.mark.slow
 def test_two_processes_two_devices_each(swept, background):
     """Two processes x two devices: the same rows as one device in one process, bit for bit."""
     out, procs = background
