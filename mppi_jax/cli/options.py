@@ -1,0 +1,142 @@
+"""The command line's argument types and the options its commands share."""
+
+from __future__ import annotations
+
+import argparse
+import math
+
+__all__ = ["positive", "finite_float", "gain_list", "named_values", "add_shared"]
+
+
+def positive(kind):
+    """An argparse type: a finite number of ``kind`` (int or float) > 0."""
+
+    def parse(s: str):
+        try:
+            v = kind(s)
+        except ValueError:
+            raise argparse.ArgumentTypeError(
+                f"expected a positive {kind.__name__}; got {s!r}"
+            ) from None
+        if not (math.isfinite(v) and v > 0):
+            raise argparse.ArgumentTypeError(f"must be > 0; got {s!r}")
+        return v
+
+    parse.__name__ = f"positive {kind.__name__}"
+    return parse
+
+
+def finite_float(s: str) -> float:
+    """An argparse type: a finite float."""
+    try:
+        v = float(s)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number; got {s!r}") from None
+    if not math.isfinite(v):
+        raise argparse.ArgumentTypeError(f"must be finite; got {s!r}")
+    return v
+
+
+def add_shared(p, models, many: bool) -> None:
+    """The options ``run`` and ``sweep`` share; with ``many``, each takes one or more values."""
+    n = {"nargs": "+"} if many else {}
+
+    def one(v):
+        return [v] if many else v
+
+    vals = "values" if many else "value"
+    p.add_argument("--model", choices=sorted(models), default="planar_leg")
+    p.add_argument(
+        "--samples", type=positive(int), default=one(100), help="MPPI samples N [100]", **n
+    )
+    p.add_argument(
+        "--horizon",
+        type=positive(int),
+        default=one(None),
+        help="MPPI horizon T (default: the model's, 5 on the rail, 6 on a free-pitch base)",
+        **n,
+    )
+    p.add_argument(
+        "--sigma",
+        type=positive(float),
+        default=one(None),
+        help="noise std as a fraction of every torque limit (default: the model's per-joint noise)",
+        **n,
+    )
+    p.add_argument(
+        "--temperature",
+        type=positive(float),
+        default=one(None if not many else 0.5),
+        help="MPPI lambda, relative to the spread of the sample costs [0.5]",
+        **n,
+    )
+    for flag, what in (("--kp", "Eq 4 Kp [30,30,15]"), ("--kd", "Eq 4 Kd [1,1,0.5]")):
+        p.add_argument(
+            flag,
+            type=gain_list,
+            default=None,
+            metavar=flag[2:].upper(),
+            help=f"{what}: a number (all joints) or one per joint, comma-separated",
+            **n,
+        )
+    meta = "NAME=V1,V2" if many else "NAME=V"
+    p.add_argument(
+        "--weight",
+        action="append",
+        type=named_values,
+        default=[],
+        metavar=meta,
+        help=f"a cost-term weight, {vals} (repeatable; robots/planar_leg/defaults.py's "
+        "WEIGHTS), e.g. capture=5000",
+    )
+    p.add_argument(
+        "--setting",
+        action="append",
+        type=named_values,
+        default=[],
+        metavar=meta,
+        help=f"a cost setting or a governor parameter, {vals} (repeatable; defaults.py's "
+        "SETTINGS, governor.py's GOVERNOR_PARAMS), e.g. max_speed=0.1",
+    )
+    p.add_argument(
+        "--weighting",
+        choices=("trajectory", "per_step"),
+        default="trajectory",
+        help="MPPI weights: trajectory (standard) or per_step (the poster's Eq 1) [trajectory]",
+    )
+    p.add_argument(
+        "--zmp",
+        choices=("smooth", "indicator"),
+        default="smooth",
+        help="ZMP cost: smooth distance, or the poster's 1000 * 1[outside] [smooth]",
+    )
+    p.add_argument(
+        "--no-cpu-tuning",
+        action="store_true",
+        help="keep XLA's default CPU threading (see mppi_jax.runtime; default: tuned)",
+    )
+
+
+def gain_list(s: str):
+    """An argparse type: a gain >= 0, or comma-separated gains (one per joint)."""
+    try:
+        v = [float(x) for x in s.split(",")]
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"expected a number or comma-separated numbers; got {s!r}"
+        ) from None
+    if not all(math.isfinite(x) and x >= 0 for x in v):
+        raise argparse.ArgumentTypeError(f"gains must be finite and >= 0; got {s!r}")
+    return v[0] if len(v) == 1 else tuple(v)
+
+
+def named_values(s: str):
+    """An argparse type: ``NAME=V1,V2,...`` -> ``(name, [values])``."""
+    name, sep, vals = s.partition("=")
+    if not sep or not vals:
+        raise argparse.ArgumentTypeError(f"expected NAME=V1,V2,...; got {s!r}")
+    try:
+        v = [float(x) for x in vals.split(",")]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected numbers after {name}=; got {s!r}") from None
+    return name.strip(), v
