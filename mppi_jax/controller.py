@@ -35,6 +35,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from mppi_jax import dynamics, mppi
+from mppi_jax import linalg as la
 from mppi_jax.contact import contact_quantities
 from mppi_jax.robot import Robot
 from mppi_jax.task import check_scalar, weighted_sum
@@ -164,8 +165,11 @@ class ControlOutput(NamedTuple):
     Attributes:
       tau_star: MPPI feedforward torque ``(nu,)`` [N m].
       q_des, qd_des: the model's predicted state one step ahead (Eq 4's targets).
-      ok: the measured state was finite (if not, the last finite one was used: the command
-        is still finite, and this flag says it is a fallback).
+      ok: the tick was clean: the measured state, MPPI's command, the holding torque and the
+        prediction were all finite. Where one was not, a finite fallback took its place (the
+        last finite measurement; zero correction, with the mean reset; zero holding torque;
+        the measured pose as ``q_des``): the command is always finite, and this flag says it
+        is a fallback.
       best_cost, mean_cost, ess: MPPI diagnostics.
       cost_spread: standard deviation of the finite sample costs.
       support_violation: fraction of the samples whose ZMP left the support region at some
@@ -390,15 +394,25 @@ def make_controller(
         # Re-express the warm-started corrections within the current limits.
         ms = state.mppi._replace(mean=jnp.clip(state.mppi.mean, mp.u_min, mp.u_max))
         u0, ms, info = mppi.step(mcfg, mp, ms, rollout, ctx)
-        tau_star = jnp.clip(tau_ff + u0, lim_d[:, 0], lim_d[:, 1])
+        # A non-finite command (a NaN parameter, a singular pose) is never returned silently:
+        # the holding torque (or zero) goes out instead, the flag says so, and the mean
+        # restarts from zero so that one bad tick cannot poison the next ones.
+        good = la.all_finite(u0, ms.mean)
+        ms = ms._replace(mean=jnp.where(good, ms.mean, 0.0))
+        u0 = jnp.where(good, u0, 0.0)
+        ff_ok = la.all_finite(tau_ff)
+        tau_star = jnp.clip(jnp.where(ff_ok, tau_ff, 0.0) + u0, lim_d[:, 0], lim_d[:, 1])
         # The prediction behind q_des uses the same model as the rollouts.
         x1, out = dynamics.step(robot, x0, tau_star, dt, held=held)
+        pred_ok = la.all_finite(x1.q, x1.qd)
+        q_des = jnp.where(pred_ok, x1.q, x0.q)
+        qd_des = jnp.where(pred_ok, x1.qd, jnp.zeros_like(x0.qd))
         cq = contact_quantities(robot, out.wrench, frames)
         result = ControlOutput(
             tau_star=tau_star,
-            q_des=x1.q,
-            qd_des=x1.qd,
-            ok=ok,
+            q_des=q_des,
+            qd_des=qd_des,
+            ok=ok & good & ff_ok & pred_ok,
             best_cost=info.best_cost,
             mean_cost=info.mean_cost,
             ess=info.ess,

@@ -248,3 +248,20 @@ def test_add_terms(rail):
         mj.add_terms(ctrl.task, {"goal": speed}, {"goal": 1.0}).make_params(goal=(0.0, 0.6))
     with pytest.raises(ValueError, match="same terms"):
         mj.add_terms(ctrl.task, {"speed": speed}, {})
+
+
+def test_nan_parameter_gives_flagged_finite_command_and_recovers(rail):
+    """A NaN that reaches the mean (here from a zero temperature built by hand, past
+    make_params' checks: the weights are 0/0) gives a finite, flagged command and a reset
+    mean; the next clean tick is clean again."""
+    robot, ctrl, params = rail
+    state = ctrl.init(params, robot.q0, jax.random.key(4))
+    q, qd = np.asarray(robot.q0, np.float32), np.zeros(robot.nv, np.float32)
+    bad = params._replace(temperature=jnp.zeros((), jnp.float32))
+    out, state = ctrl.step(bad, state, q, qd)
+    assert not bool(out.ok)
+    assert np.all(np.isfinite(out.tau_star)) and np.all(np.isfinite(out.q_des))
+    assert np.all(np.asarray(state.mppi.mean) == 0.0)
+    out, state = ctrl.step(params, state, q, qd)
+    assert bool(out.ok) and np.all(np.isfinite(out.tau_star))
+    assert np.all(np.isfinite(state.mppi.mean))
