@@ -265,3 +265,23 @@ def test_nan_parameter_gives_flagged_finite_command_and_recovers(rail):
     out, state = ctrl.step(params, state, q, qd)
     assert bool(out.ok) and np.all(np.isfinite(out.tau_star))
     assert np.all(np.isfinite(state.mppi.mean))
+
+
+def test_memory_estimate_and_refusal(robots):
+    """The estimate bounds XLA's own account of the compiled step from above (within 25 %),
+    and a tick far too large is refused before anything compiles, naming what fits."""
+    robot = robots["planar_leg", "float32"]
+    task = planar_leg.goal_task(robot)
+    cfg = mj.ControllerConfig(num_samples=2000, horizon=5)
+    ctrl = mj.make_controller(robot, task, cfg)
+    p = ctrl.make_params(goal=(0.03, 0.63))
+    st = ctrl.init(p, robot.q0, jax.random.key(0))
+    q, qd = np.asarray(robot.q0, np.float32), np.zeros(robot.nv, np.float32)
+    used = ctrl.step.lower(p, st, q, qd).compile().memory_analysis().temp_size_in_bytes
+    est = mj.controller.memory_estimate(robot, cfg)
+    assert used <= est <= 1.25 * used, (used, est)
+    huge = mj.ControllerConfig(num_samples=10**9, horizon=50)
+    with pytest.raises(
+        ValueError, match=r"N=1000000000, T=50 needs about .* GiB.*at most about N="
+    ):
+        mj.make_controller(robot, task, huge)
