@@ -57,3 +57,22 @@ def test_stance_is_feasible_and_limits_are_enforced(robots):
     bent = robot.q0.copy()
     bent[4] = 0.1  # knee below its stop
     assert not static_feasible(robot, bent)
+
+
+@pytest.mark.parametrize("name", MODELS)
+def test_far_goals(robots, name):
+    """A goal however far keeps its direction: 1e17 m ahead the closest point is the one of a
+    goal 1 km ahead (not, as when every pose rounded to the same distance, the grid's first
+    pose), and behind the leg it lies behind the stance."""
+    robot = robots[name, "float32"]
+    base = planar_base(robot)
+    z = 0.6
+    near, _ = closest_reachable(robot, base, (1e3, z))
+    far, _ = closest_reachable(robot, base, (1e17, z))
+    np.testing.assert_allclose(far, near, atol=2e-3)
+    stance_x = base.origin[0] + robot.q0[base.x]
+    assert far[0] > stance_x + 0.05
+    back, _ = closest_reachable(robot, base, (-1e17, z))
+    assert back[0] < stance_x
+    with pytest.raises(ValueError, match="finite base position"):
+        closest_reachable(robot, base, (np.inf, z))

@@ -180,13 +180,26 @@ def closest_reachable(
     mujoco.mj_kinematics(m, d)
     foot0 = d.site_xpos[robot.contact_sites[0]].copy()
     goal = np.asarray(goal, dtype=float)
+    if goal.shape != (2,) or not np.all(np.isfinite(goal)):
+        raise ValueError(f"goal={goal.tolist()} must be a finite base position (x, z) [m].")
     act = list(robot.actuated_dofs)
     rng = [m.jnt_range[m.dof_jntid[i]] for i in act[:2]]
+    # Distances are ranked by how much farther than the stance base a pose is from the goal:
+    # |p - g| - |c - g| = (|p - c|^2 - 2 (p - c).(g - c)) / (|p - g| + |c - g|), which keeps
+    # its digits for a goal however far away (|p - g| itself rounds to the goal's magnitude:
+    # at 1e17 m every pose is equally far, and the first on the grid won).
+    c = base_xz(base, robot.q0)
+    gc = goal - c
+
+    def excess(p):
+        r = p - c
+        den = np.linalg.norm(r - gc) + np.linalg.norm(gc)
+        return (r @ r - 2.0 * (r @ gc)) / den if den > 0 else 0.0
 
     def candidates(hs, ks):
         """Feasible grid poses, nearest first: all within ``tol`` of the nearest one."""
         poses = [(h, k, _pose(robot, base, d, (h, k), foot0)) for h in hs for k in ks]
-        dists = np.array([np.linalg.norm(base_xz(base, q) - goal) for _, _, q in poses])
+        dists = np.array([excess(base_xz(base, q)) for _, _, q in poses])
         found = []
         for i in np.argsort(dists, kind="stable"):
             if found and dists[i] > found[0][0] + tol:
