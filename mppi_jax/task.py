@@ -18,7 +18,7 @@ import numpy as np
 
 from mppi_jax.types import Task
 
-__all__ = ["Task", "weighted_sum", "add_terms", "check_weights", "check_scalar"]
+__all__ = ["Task", "weighted_sum", "add_terms", "check_weights", "check_scalar", "check_array"]
 
 
 def weighted_sum(terms: Mapping[str, jax.Array], weights: Mapping[str, jax.Array]) -> jax.Array:
@@ -81,6 +81,39 @@ def check_scalar(name: str, value, dtype, *, low=0.0, strict=False, allow_inf=Fa
         )
     if (cast <= low) if strict else (cast < low):
         raise ValueError(f"{name}={value!r} must be {what}.")
+    return cast
+
+
+def check_array(name: str, value, shape: tuple, dtype, what: str) -> np.ndarray:
+    """A real array of ``shape``, finite in ``dtype`` (bools and strings refused).
+
+    Args:
+      name: the parameter's name (for the message).
+      value: array-like.
+      shape: the shape it must have (``-1`` entries match any length).
+      dtype: the robot's float type.
+      what: what it is, for the message (e.g. "a base position (x, z) in metres").
+
+    Raises:
+      ValueError: naming the parameter, what it must be and what it got.
+    """
+    raw = np.asarray(value)
+    if (
+        raw.dtype.kind not in "iuf"
+        or raw.ndim != len(shape)
+        or any(s not in (-1, n) for s, n in zip(shape, raw.shape))
+    ):
+        raise ValueError(
+            f"{name}={value!r} must be {what}, real numbers of shape {shape}; got "
+            f"{raw.dtype.name} of shape {raw.shape}."
+        )
+    with np.errstate(over="ignore"):
+        cast = raw.astype(dtype)
+    if not np.all(np.isfinite(cast)):
+        raise ValueError(
+            f"{name}={raw.tolist()} must be {what}, finite in {np.dtype(dtype).name} (largest "
+            f"{float(np.finfo(dtype).max):.3g})."
+        )
     return cast
 
 

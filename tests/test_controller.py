@@ -183,6 +183,9 @@ def test_config_starts_no_backend():
     [
         (dict(goal=(0.1, 0.2, 0.3)), r"shape \(2,\)"),
         (dict(goal=(np.nan, 0.6)), "finite base position"),
+        (dict(goal=(1e39, 0.6)), "finite in float32"),
+        (dict(goal=(True, False)), "real numbers of shape"),
+        (dict(goal="0 0.6"), "real numbers of shape"),
         (dict(goal=(0.0, 0.6), sigma=0.0), r"sigma\[0\]=0.0"),
         (dict(goal=(0.0, 0.6), sigma=-1.0), r"sigma\[0\]=-1.0"),
         (dict(goal=(0.0, 0.6), sigma=float("inf")), r"sigma\[0\]=inf"),

@@ -66,7 +66,7 @@ def test_plan_and_state():
     "kw, match",
     [
         (dict(points=[(0.0, 0.6)] * 5), "1 to 4 base goals"),
-        (dict(points=[(0.0, np.nan)]), "must be finite"),
+        (dict(points=[(0.0, np.nan)]), "finite in float32"),
         (dict(points=[(0.0, 0.6), (0.1, 0.6)], times=(0.5, 1.0)), "the first 0"),
         (dict(points=[(0.0, 0.6), (0.1, 0.6)], times=(0.0, -1.0)), "non-decreasing"),
         (dict(points=[(0.0, 0.6)], radius=-0.01), "radius=-0.01"),

@@ -44,7 +44,7 @@ from mppi_jax.robots.planar_leg.governor import (
 )
 from mppi_jax.robots.planar_leg.reach import SUPPORT_MARGIN, closest_reachable
 from mppi_jax.sim.metrics import contact_metrics, time_to_within
-from mppi_jax.task import check_scalar, check_weights, weighted_sum
+from mppi_jax.task import check_array, check_scalar, check_weights, weighted_sum
 from mppi_jax.types import Task
 
 __all__ = [
@@ -350,12 +350,7 @@ def goal_task(
         return jnp.broadcast_to(goal, (horizon.steps, 2)), state
 
     def make_params(goal, weights=None, settings=None, governor=None) -> GoalParams:
-        g = np.asarray(goal, dtype=float)
-        if g.shape != (2,) or not np.all(np.isfinite(g)):
-            raise ValueError(
-                f"goal={goal!r} must be a finite base position (x, z) in metres, shape (2,); "
-                f"got shape {g.shape}."
-            )
+        g = check_array("goal", goal, (2,), dtype, "a finite base position (x, z) in metres")
         return GoalParams(
             goal=jnp.asarray(g, dtype),
             weights=check_weights(weights, weights0, dtype),

@@ -29,7 +29,7 @@ from mppi_jax.robots.planar_leg import defaults
 from mppi_jax.robots.planar_leg.base import base_xz, planar_base
 from mppi_jax.robots.planar_leg.tasks import SLIP_TOL, leg_cost, make_settings
 from mppi_jax.sim.metrics import contact_metrics
-from mppi_jax.task import check_scalar, check_weights
+from mppi_jax.task import check_array, check_scalar, check_weights
 from mppi_jax.types import Task
 
 __all__ = [
@@ -106,13 +106,11 @@ def path_at(path: PathParams, t):
 
 def _path(robot: Robot, points, times, radius, frequency) -> PathParams:
     dt = robot.dtype
-    pts = np.asarray(points, dtype=float)
-    if pts.ndim != 2 or pts.shape[1] != 2 or not 1 <= len(pts) <= MAX_POINTS:
+    pts = check_array("points", points, (-1, 2), dt, "base goals (x, z) [m]").astype(float)
+    if not 1 <= len(pts) <= MAX_POINTS:
         raise ValueError(
             f"points has shape {pts.shape}; give 1 to {MAX_POINTS} base goals (x, z) [m]."
         )
-    if not np.all(np.isfinite(pts)):
-        raise ValueError(f"points={pts.tolist()} must be finite.")
     ts = np.zeros(1) if times is None else np.asarray(times, dtype=float)
     if (
         ts.shape != (len(pts),)
