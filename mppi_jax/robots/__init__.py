@@ -60,12 +60,12 @@ class Setup(NamedTuple):
     controller: Controller
 
 
-@functools.lru_cache(maxsize=1)
+@functools.lru_cache(maxsize=8)
 def _robot(model: str) -> Robot:
     return load_robot(model)
 
 
-@functools.lru_cache(maxsize=16)
+@functools.lru_cache(maxsize=64)
 def _setup(model, kind, samples, horizon, weighting, zmp, joint_stops, governor) -> Setup:
     robot = _robot(model) if model in MODELS else load_robot(model)
     fam = family_of(robot)
