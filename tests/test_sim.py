@@ -16,6 +16,7 @@ import pytest
 
 from mppi_jax import cli, robots, sim
 from mppi_jax.robots import planar_leg
+from mppi_jax.sim import log as log_mod
 from mppi_jax.sim.metrics import contact_metrics, run_metrics, time_to_within
 
 DURATION = 0.3
@@ -202,6 +203,86 @@ def test_named_tasks():
     with pytest.raises(ValueError, match="unknown task 'jump'"):
         p("jump", st)
     assert set(robots.task_names()) == set(planar_leg.SCENARIOS)
+
+
+def test_stop_early(setup):
+    """`stop` ends the episode after the ticks done; the log holds them, whole."""
+    robot, controller, _, params = setup
+    asked = []
+
+    def stop(k):
+        asked.append(k)
+        return k == 10
+
+    log = sim.run_mujoco(controller, params, duration=0.2, stop=stop)
+    assert asked == list(range(11))
+    assert log.t.shape == (10,) and log.reference.shape == (10, 2)
+    for name in sim.EpisodeLog._fields:
+        assert np.shape(getattr(log, name))[0] == 10, name
+    np.testing.assert_allclose(log.t, np.arange(10) * controller.config.dt)
+    assert np.all(np.isfinite(log.q)) and np.all(log.n_contacts > 0)
+    s = sim.summarize(log, robot, controller.task, params.task)
+    assert s["ticks"] == 10 and s["contact_kept"]
+    none = sim.run_mujoco(controller, params, duration=0.2, stop=lambda k: True)
+    assert none.t.shape == (0,) and none.q.shape == (0, robot.nq)
+
+
+def test_ctrl_c_keeps_the_ticks_done(setup):
+    """A KeyboardInterrupt in the loop: EpisodeInterrupted with the finished ticks' log."""
+    robot, controller, _, params = setup
+    calls = {"n": 0, "at": 9}  # call 0 is the warm-up, call k + 1 is tick k
+
+    def step(*a):
+        calls["n"] += 1
+        if calls["n"] == calls["at"] + 1:
+            raise KeyboardInterrupt
+        return controller.step(*a)
+
+    with pytest.raises(sim.EpisodeInterrupted) as e:
+        sim.run_mujoco(controller._replace(step=step), params, duration=0.2)
+    assert isinstance(e.value, KeyboardInterrupt)  # uncaught, it stops a program as Ctrl-C does
+    assert (e.value.ticks, e.value.planned) == (8, 40)
+    assert "after 8 of 40 ticks" in str(e.value)
+    log = e.value.log
+    for name in sim.EpisodeLog._fields:
+        assert np.shape(getattr(log, name))[0] == 8, name
+    # The same ticks as an episode stopped there: the cut tick left no partial row.
+    ref = sim.run_mujoco(controller, params, duration=0.2, stop=lambda k: k == 8)
+    np.testing.assert_array_equal(log.q, ref.q)
+    np.testing.assert_array_equal(log.tau, ref.tau)
+    calls.update(n=0, at=0)  # during the warm-up (the compile): nothing done
+    with pytest.raises(sim.EpisodeInterrupted) as e:
+        sim.run_mujoco(controller._replace(step=step), params, duration=0.2)
+    assert e.value.log is None and e.value.ticks == 0
+
+
+def test_duration_below_one_tick(setup):
+    _, controller, _, params = setup
+    assert log_mod.num_ticks(0.005, 0.005) == 1 and log_mod.num_ticks(0.005, 0.0074) == 1
+    with pytest.raises(ValueError, match=r"duration=0.004 s is shorter than one control tick "):
+        log_mod.num_ticks(0.005, 0.004)
+    for run in (sim.run_mujoco, sim.run_mjx):  # refused before the compile
+        with pytest.raises(ValueError, match=r"one control tick \(dt=0.005 s\)"):
+            run(controller, params, duration=0.001)
+
+
+def test_foot_inside_the_floor(setup):
+    robot, controller, _, params = setup
+    q0 = robot.q0.copy()
+    q0[1] -= 0.005  # the base's z slide: the whole leg 5 mm lower
+    needle = r"inside the floor: site 'foot' 5.03 mm below 'floor', site 'heel' 5.03 mm"
+    with pytest.raises(ValueError, match=needle):
+        log_mod.check_start(robot, q0)
+    for run in (sim.run_mujoco, sim.run_mjx):  # refused before the compile
+        with pytest.raises(ValueError, match=needle):
+            run(controller, params, duration=0.05, q0=q0)
+    q0[1] = robot.q0[1] - 0.0009  # 0.93 mm: within the tolerance
+    np.testing.assert_array_equal(log_mod.initial_q(robot, q0), q0)
+    # The toe alone in the floor: the ankle pitched toe-down.
+    q1 = robot.q0.copy()
+    q1[4] += 0.05
+    with pytest.raises(ValueError, match=r"site 'toe' \d+.\d+ mm below 'floor' \(more than 1 mm\)"):
+        log_mod.check_start(robot, q1)
 
 
 def test_cli_run(setup, tmp_path, capsys):

@@ -13,10 +13,12 @@ Two plants run the same loop::
   episode one jitted ``lax.scan``, vmapped over episodes.
 
 Both write an :class:`EpisodeLog` (:mod:`.log`); :func:`summarize` (:mod:`.metrics`) is the
-one summary of it; :mod:`.render` draws it.
+one summary of it; :mod:`.render` draws it. A Ctrl-C during :func:`run_mujoco` raises
+:class:`EpisodeInterrupted` with the log of the ticks done; the MJX plant's episode is one
+program, and a Ctrl-C there loses it.
 """
 
-from mppi_jax.sim.log import EpisodeLog, Start, start_quantities
+from mppi_jax.sim.log import EpisodeInterrupted, EpisodeLog, Start, start_quantities
 from mppi_jax.sim.metrics import contact_metrics, run_metrics, summarize, time_to_within
 from mppi_jax.sim.mjx_plant import (
     compile_count,
@@ -26,11 +28,13 @@ from mppi_jax.sim.mjx_plant import (
     stack_params,
 )
 from mppi_jax.sim.mujoco_plant import run_mujoco
-from mppi_jax.sim.render import plot_episode, render_video
+from mppi_jax.sim.render import check_video, plot_episode, render_video
 
 __all__ = [
+    "EpisodeInterrupted",
     "EpisodeLog",
     "Start",
+    "check_video",
     "compile_count",
     "compiled_episode",
     "contact_metrics",

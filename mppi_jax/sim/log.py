@@ -11,6 +11,11 @@ The plant's centre of pressure comes from the contacts between the foot's geoms 
 of the robot's contact sites) and the world's (the floor): ``zmp = sum_i p_i fz_i / sum_i
 fz_i`` with contact points ``p_i`` and world-z forces ``fz_i`` on the robot (NaN when
 ``sum fz <= FZ_EPS``, no load).
+
+An episode is refused before it compiles when it could not mean anything: a duration shorter
+than one control tick (:func:`num_ticks`), a start with the foot inside the floor
+(:func:`initial_q`, :func:`check_start`). A Ctrl-C during :func:`mppi_jax.sim.run_mujoco`'s
+loop raises :class:`EpisodeInterrupted`, which carries the log of the ticks done.
 """
 
 from __future__ import annotations
@@ -26,8 +31,11 @@ from mppi_jax.robot import Robot
 
 __all__ = [
     "FZ_EPS",
+    "FLOOR_TOL",
     "EpisodeLog",
+    "EpisodeInterrupted",
     "Start",
+    "check_start",
     "start_quantities",
     "contact_geoms",
     "initial_q",
@@ -40,6 +48,8 @@ __all__ = [
 
 #: Total normal force [N] below which the foot counts as unloaded (the CoP is then NaN).
 FZ_EPS = 1e-6
+#: Depth [m] below the floor's surface from which a start point counts as inside the floor.
+FLOOR_TOL = 1e-3
 
 
 class EpisodeLog(NamedTuple):
@@ -98,6 +108,24 @@ class EpisodeLog(NamedTuple):
     ess: np.ndarray
     best_cost: np.ndarray
     mean_cost: np.ndarray
+
+
+class EpisodeInterrupted(KeyboardInterrupt):
+    """A Ctrl-C during an episode's host loop, with the log of the ticks it finished.
+
+    A :class:`KeyboardInterrupt`, so where nobody catches it the program still stops as on
+    any Ctrl-C; a caller that wants what was simulated catches it and reads :attr:`log`.
+
+    Attributes:
+      log: the :class:`EpisodeLog` of the ticks finished before the interrupt (a tick cut
+        short is left out), or ``None`` if none was (e.g. during the compile).
+      ticks: how many ticks were finished (``len(log.t)``, or 0).
+      planned: the episode's ticks.
+    """
+
+    def __init__(self, log: EpisodeLog | None, ticks: int, planned: int):
+        super().__init__(f"episode interrupted after {ticks} of {planned} ticks")
+        self.log, self.ticks, self.planned = log, ticks, planned
 
 
 class Start(NamedTuple):
@@ -160,22 +188,90 @@ def initial_q(robot: Robot, q0) -> np.ndarray:
     """The episode's start position (the stance keyframe by default), checked.
 
     Raises:
-      ValueError: on a wrong shape or a non-finite entry.
+      ValueError: on a wrong shape or a non-finite entry, or a start with the foot inside
+        the floor (:func:`check_start`).
     """
     q = np.array(robot.q0 if q0 is None else q0, dtype=float)
     if q.shape != (robot.nq,) or not np.all(np.isfinite(q)):
         raise ValueError(f"q0 must be finite with shape ({robot.nq},); got {q0!r}.")
+    check_start(robot, q)
     return q
 
 
-def num_ticks(dt: float, duration: float) -> int:
-    """Control ticks in ``duration`` seconds.
+def _foot_points(robot: Robot, m, d) -> dict[str, np.ndarray]:
+    """World positions of the contact sites and of the sole's heel and toe points, by name."""
+    pts = {}
+    for s in robot.contact_sites:
+        pts[f"site {m.site(int(s)).name or int(s)!r}"] = d.site_xpos[int(s)].copy()
+    sid = int(robot.contact_sites[0])
+    body = int(m.site_bodyid[sid])
+    on_body = [s for s in range(m.nsite) if int(m.site_bodyid[s]) == body]
+    for which, p in zip(("heel", "toe"), sole_points(robot, d.site_xpos[sid], d.site_xmat[sid])):
+        # Name the point by the site that marks it (the shipped models' "heel" and "toe").
+        named = [s for s in on_body if np.allclose(d.site_xpos[s], p, atol=1e-9)]
+        name = m.site(named[0]).name if named else ""
+        pts[f"site {name!r}" if name else f"the sole's {which} point"] = p
+    return pts
+
+
+def check_start(robot: Robot, q) -> None:
+    """Refuses a start position with the foot inside the floor.
+
+    The floor is the world body's plane geoms that face up; a point is inside when it lies
+    more than :data:`FLOOR_TOL` below one of them. The points are the contact sites and the
+    sole's heel and toe points. A model without such a plane is not checked.
+
+    Args:
+      robot: the robot.
+      q: the start position ``(nq,)``.
 
     Raises:
-      ValueError: if ``duration`` is not a finite number > 0.
+      ValueError: naming each point inside the floor and its depth.
+    """
+    m = robot.mj_model
+    d = mujoco.MjData(m)
+    d.qpos[:] = np.asarray(q, float)
+    mujoco.mj_kinematics(m, d)
+    plane = int(mujoco.mjtGeom.mjGEOM_PLANE)
+    floors = [
+        int(g)
+        for g in np.flatnonzero(m.geom_bodyid == 0)
+        if int(m.geom_type[g]) == plane and d.geom_xmat[g][8] > 0.5  # its normal points up
+    ]
+    if not floors:
+        return
+    inside = []
+    for name, p in _foot_points(robot, m, d).items():
+        depths = [
+            (-float((p - d.geom_xpos[g]) @ d.geom_xmat[g].reshape(3, 3)[:, 2]), g) for g in floors
+        ]
+        depth, g = max(depths)
+        if depth > FLOOR_TOL:
+            inside.append((depth, name, m.geom(g).name or f"geom {g}"))
+    if inside:
+        what = ", ".join(
+            f"{name} {depth * 1e3:.2f} mm below {floor!r}" for depth, name, floor in inside
+        )
+        raise ValueError(
+            f"the start position q0 puts the foot inside the floor: {what} (more than "
+            f"{FLOOR_TOL * 1e3:g} mm); start with the sole on the floor's surface."
+        )
+
+
+def num_ticks(dt: float, duration: float) -> int:
+    """Control ticks in ``duration`` seconds: ``round(duration / dt)``, at least one.
+
+    Raises:
+      ValueError: if ``duration`` is not a finite number > 0, or is shorter than one control
+        tick ``dt``.
     """
     if not (np.isfinite(duration) and duration > 0):
         raise ValueError(f"duration={duration!r} must be a finite number > 0 [s].")
+    if duration < dt * (1 - 1e-9):
+        raise ValueError(
+            f"duration={duration!r} s is shorter than one control tick (dt={dt:g} s): give at "
+            f"least {dt:g} s."
+        )
     return max(1, int(round(duration / dt)))
 
 

@@ -259,7 +259,12 @@ def run_mjx(
       key: PRNG key of the controller (default ``jax.random.key(0)``).
 
     Returns:
-      The :class:`EpisodeLog`.
+      The :class:`EpisodeLog`. The episode is one program: a Ctrl-C during it raises a plain
+      ``KeyboardInterrupt`` (once the program returns) and nothing of it is kept.
+
+    Raises:
+      ValueError: on a bad duration (not > 0, or shorter than a tick) or q0 (its shape, a
+        non-finite entry, the foot inside the floor), before anything compiles.
     """
     plant = make_plant_params(controller.robot) if plant is None else plant
     key = jax.random.key(0) if key is None else key

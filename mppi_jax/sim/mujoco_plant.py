@@ -3,6 +3,10 @@
 Every controller tick (``controller.config.dt``, 200 Hz by default) the measured ``(q, qd)``
 goes to ``controller.step``; every plant substep (the model's timestep, 1 ms -> 5 substeps a
 tick) sends Eq 4 (:func:`mppi_jax.plant.eq4`) with the substep's own ``q``, ``qd``.
+
+The loop can end early and keep what it did: ``stop`` (a callable asked before every tick)
+returns the log of the ticks done, and a Ctrl-C raises
+:class:`mppi_jax.sim.log.EpisodeInterrupted` with that log.
 """
 
 from __future__ import annotations
@@ -10,6 +14,7 @@ from __future__ import annotations
 import math
 import sys
 import time
+from collections.abc import Callable
 
 import jax
 import mujoco
@@ -18,6 +23,7 @@ import numpy as np
 from mppi_jax.plant import PlantParams, eq4, make_plant_params
 from mppi_jax.sim.log import (
     FZ_EPS,
+    EpisodeInterrupted,
     EpisodeLog,
     contact_geoms,
     finish_log,
@@ -64,11 +70,19 @@ def run_mujoco(
     key=None,
     substeps: int | None = None,
     progress: bool = False,
+    stop: Callable[[int], bool] | None = None,
 ) -> EpisodeLog:
     """Runs the controller in closed loop on the MuJoCo C plant.
 
     The controller is compiled (one warm-up call, not logged) before the loop, so
-    ``compute_time`` is the steady-state cost of a tick.
+    ``compute_time`` is the steady-state cost of a tick. The arguments are checked before
+    the compile.
+
+    Ending early: ``stop(k)`` is called before tick ``k`` (``k`` ticks done); when it
+    returns True the episode ends there and the log of the ``k`` ticks done is returned (a
+    wall-time limit: ``stop=lambda k: time.perf_counter() > deadline``). A Ctrl-C
+    (``KeyboardInterrupt``) during the compile or the loop raises :class:`EpisodeInterrupted`
+    instead, whose ``log`` holds the ticks finished before it (a tick cut short is left out).
 
     Args:
       controller: a :class:`mppi_jax.controller.Controller`.
@@ -79,12 +93,15 @@ def run_mujoco(
       key: PRNG key of the controller (default ``jax.random.key(0)``).
       substeps: plant steps per tick; default ``dt / timestep`` (5 for 200 Hz and 1 ms).
       progress: print a line every 0.5 s of simulated time to stderr.
+      stop: ``stop(k) -> bool``, asked before every tick; True ends the episode there.
 
     Returns:
-      The :class:`EpisodeLog`.
+      The :class:`EpisodeLog` (fewer than ``round(duration / dt)`` rows if ``stop`` ended it).
 
     Raises:
-      ValueError: on a bad duration, q0 or substeps.
+      ValueError: on a bad duration (not > 0, or shorter than a tick), q0 (its shape, a
+        non-finite entry, the foot inside the floor) or substeps.
+      EpisodeInterrupted: on a Ctrl-C, with the log of the ticks done.
     """
     robot, task = controller.robot, controller.task
     m = robot.mj_model
@@ -94,30 +111,20 @@ def run_mujoco(
     plant = make_plant_params(robot) if plant is None else plant
     q_init = initial_q(robot, q0)
     start = start_quantities(robot, q_init)
-    foot_g, ground_g = contact_geoms(robot)
-    foot_set, ground_set = set(foot_g.tolist()), set(ground_g.tolist())
-    sid = int(robot.contact_sites[0])
-    cdt = np.dtype(robot.dtype)
-    bad_qacc = int(mujoco.mjtWarning.mjWARN_BADQACC)
+    contact_geoms(robot)  # checked before the compile
+    key = jax.random.key(0) if key is None else key
 
     d = mujoco.MjData(m)
     d.qpos[:] = q_init
     d.qvel[:] = 0.0
     mujoco.mj_forward(m, d)
 
-    state = controller.init(params, q_init, jax.random.key(0) if key is None else key)
-    # Warm-up: compile and run once; the result is discarded (the step is a pure function).
-    jax.block_until_ready(
-        controller.step(params, state, q_init.astype(cdt), np.zeros(robot.nv, cdt))
-    )
-
-    nq, nv, nu = robot.nq, robot.nv, robot.nu
     rows = {
-        "q": np.zeros((n, nq)),
-        "qd": np.zeros((n, nv)),
-        "tau": np.zeros((n, nu)),
-        "tau_star": np.zeros((n, nu)),
-        "reference": None,
+        "q": np.zeros((n, robot.nq)),
+        "qd": np.zeros((n, robot.nv)),
+        "tau": np.zeros((n, robot.nu)),
+        "tau_star": np.zeros((n, robot.nu)),
+        "reference": None,  # (n, d): sized by the warm-up's answer
         "zmp": np.zeros(n),
         "normal_force": np.zeros(n),
         "tangential_force": np.zeros(n),
@@ -132,10 +139,46 @@ def run_mujoco(
         "best_cost": np.zeros(n),
         "mean_cost": np.zeros(n),
     }
+    done = [0]  # ticks finished, for the log of an interrupted episode
+    try:
+        _loop(controller, params, plant, key, q_init, d, start, sub, n, rows, done, progress, stop)
+    except KeyboardInterrupt as e:
+        k = done[0]
+        log = finish_log(_head(rows, k), task, start, dt) if k else None
+        raise EpisodeInterrupted(log, k, n) from e
+    k = done[0]
+    return finish_log(rows if k == n else _head(rows, k), task, start, dt)
+
+
+def _head(rows: dict, k: int) -> dict:
+    """The first ``k`` rows of every field."""
+    return {name: v[:k] for name, v in rows.items()}
+
+
+def _loop(controller, params, plant, key, q_init, d, start, sub, n, rows, done, progress, stop):
+    """Compiles the controller, then runs the ticks into ``rows``, counting them in ``done``."""
+    robot, task = controller.robot, controller.task
+    m = robot.mj_model
+    dt = float(controller.config.dt)
+    foot_g, ground_g = contact_geoms(robot)
+    foot_set, ground_set = set(foot_g.tolist()), set(ground_g.tolist())
+    sid = int(robot.contact_sites[0])
+    cdt = np.dtype(robot.dtype)
+    bad_qacc = int(mujoco.mjtWarning.mjWARN_BADQACC)
+    state = controller.init(params, q_init, key)
+    # Warm-up: compile and run once; the result is discarded (the step is a pure function).
+    warm, _ = jax.block_until_ready(
+        controller.step(params, state, q_init.astype(cdt), np.zeros(robot.nv, cdt))
+    )
+    rows["reference"] = np.zeros((n, np.size(warm.reference)))
+
+    nu = robot.nu
     buf = np.zeros(6)
     last_tau = np.zeros(nu)
     t_report = 0.0
     for k in range(n):
+        if stop is not None and stop(k):
+            return
         t_tick = time.perf_counter()
         q = d.qpos.copy()
         qd = d.qvel.copy()
@@ -169,10 +212,7 @@ def run_mujoco(
                 rows["foot_lift"][k] = np.max(pts[:, 2] - start.sole_z)
         if d.warning[bad_qacc].number != warn0:
             ok = False
-        ref = np.asarray(out.reference, dtype=float)
-        if rows["reference"] is None:
-            rows["reference"] = np.zeros((n, ref.size))
-        rows["reference"][k] = ref
+        rows["reference"][k] = np.asarray(out.reference, dtype=float).ravel()
         rows["q"][k] = q
         rows["qd"][k] = qd
         rows["tau_star"][k] = tau_star
@@ -192,4 +232,4 @@ def run_mujoco(
                 file=sys.stderr,
             )
             t_report += 0.5
-    return finish_log(rows, task, start, dt)
+        done[0] = k + 1

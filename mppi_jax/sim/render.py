@@ -12,7 +12,7 @@ import numpy as np
 from mppi_jax.robot import Robot
 from mppi_jax.sim.log import EpisodeLog
 
-__all__ = ["plot_episode", "render_video"]
+__all__ = ["plot_episode", "render_video", "check_video"]
 
 
 def plot_episode(log: EpisodeLog, robot: Robot, path, target=None) -> Path:
@@ -111,6 +111,23 @@ _GL_HELP = (
     "MUJOCO_GL=osmesa (software; apt-get install libosmesa6) in the environment before "
     "Python starts (it must be set before mujoco is imported). Original error: {err}"
 )
+
+
+def check_video() -> None:
+    """Checks, before an episode, that :func:`render_video` can write an mp4 here.
+
+    Raises:
+      RuntimeError: when no OpenGL context can be made (the message says how to get one).
+      ModuleNotFoundError: when ``imageio`` or ``imageio-ffmpeg`` is not installed (without
+        them :func:`render_video` writes PNG frames instead of an mp4).
+    """
+    m = mujoco.MjModel.from_xml_string("<mujoco/>")
+    try:
+        mujoco.Renderer(m, height=8, width=8).close()
+    except Exception as e:  # as in render_video
+        raise RuntimeError(_GL_HELP.format(gl=os.environ.get("MUJOCO_GL"), err=e)) from e
+    import imageio.v2  # noqa: F401
+    import imageio_ffmpeg  # noqa: F401
 
 
 def render_video(
