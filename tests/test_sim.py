@@ -1,4 +1,4 @@
-"""Closed-loop simulation (mppi_jax.sim) and the command line (mppi_jax.cli).
+"""Closed-loop simulation (mppi_jax.sim); the command line is tests/test_cli.py.
 
 The controller is the one the task tests use (``robots.build`` caches it, so its step is
 compiled once for the whole run); these tests are about the plumbing, not the control
@@ -14,7 +14,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from mppi_jax import cli, robots, sim
+from mppi_jax import robots, sim
 from mppi_jax.robots import planar_leg
 from mppi_jax.sim import log as log_mod
 from mppi_jax.sim.metrics import contact_metrics, run_metrics, time_to_within
@@ -283,47 +283,6 @@ def test_foot_inside_the_floor(setup):
     q1[4] += 0.05
     with pytest.raises(ValueError, match=r"site 'toe' \d+.\d+ mm below 'floor' \(more than 1 mm\)"):
         log_mod.check_start(robot, q1)
-
-
-def test_cli_run(setup, tmp_path, capsys):
-    rc = cli.main(["run", "--duration", "0.2", "--out", str(tmp_path), "--weight", "zmp=2000"])
-    assert rc == 0
-    png = tmp_path / "planar_leg_reach.png"
-    js = tmp_path / "planar_leg_reach.json"
-    assert png.is_file() and png.stat().st_size > 0
-    rec = json.loads(js.read_text())
-    assert rec["task"] == "reach" and rec["samples"] == 100
-    np.testing.assert_allclose(rec["task_params"]["goal"], np.asarray(setup[2]) + [0.03, -0.03])
-    # The run's full effective configuration: every weight and setting, the gains.
-    assert rec["weights"]["zmp"] == 2000.0 and rec["weights"]["goal"] == 1e4
-    assert rec["settings"]["max_speed_x"] == "inf" and rec["kp"] == [30.0, 30.0, 15.0]
-    for k in ("success", "final_error", "contact_kept", "zmp_margin", "median_compute_ms"):
-        assert k in rec["summary"]
-    out = capsys.readouterr().out
-    assert "final error" in out and "real-time factor" in out and "success" in out
-
-
-@pytest.mark.parametrize(
-    "args, needle",
-    [
-        (["--samples", "0"], "--samples: must be > 0; got '0'"),
-        (["--horizon", "-3"], "--horizon: must be > 0; got '-3'"),
-        (["--sigma", "0"], "--sigma: must be > 0; got '0'"),
-        (["--duration", "nan"], "--duration: must be > 0; got 'nan'"),
-        (["--samples", "ten"], "got 'ten'"),
-        (["--task", "custom"], "--goal"),
-        (["--goal", "0", "1"], "only used with --task custom"),
-        (["--model", "nope"], "invalid choice: 'nope'"),
-        (["--weight", "gaol=1"], "unknown cost weights ['gaol']"),
-        (["--setting", "mu=-1"], "mu=-1.0 must be finite and >= 0"),
-        (["--kp", "30,30"], "kp=(30.0, 30.0) must be"),
-    ],
-)
-def test_cli_bad_args(args, needle, capsys, tmp_path):
-    with pytest.raises(SystemExit) as e:
-        cli.main(["run", "--out", str(tmp_path), *args])
-    assert e.value.code == 2
-    assert needle in capsys.readouterr().err
 
 
 @pytest.mark.slow

@@ -8,12 +8,30 @@ Example::
 
 (``sweep``: see :mod:`mppi_jax.sweep`.)
 
-Writes ``DIR/<model>_<task>.png`` (base path, ZMP, torques), ``DIR/<model>_<task>.json``
-(the run's settings and :func:`mppi_jax.sim.summarize`), ``DIR/<model>_<task>.npz`` (the
-:class:`mppi_jax.sim.EpisodeLog` arrays) and, with ``--video``, ``DIR/<model>_<task>.mp4``.
-The exit code is 0 when the run finished (whether or not the task was achieved), 2 on bad
-arguments, and 3 when a requested video could not be made. Nothing outside this package
-imports it: it is the top layer (``options``: argument types and shared options; ``run``,
+``run`` writes ``DIR/<stem>.npz`` (the :class:`mppi_jax.sim.EpisodeLog` arrays),
+``DIR/<stem>.json`` (the run's settings and :func:`mppi_jax.sim.summarize`), then
+``DIR/<stem>.png`` (base path, ZMP, torques) and, with ``--video``, ``DIR/<stem>.mp4``. The
+stem is ``<model>_<task>`` with ``--overwrite``, otherwise the first of ``<model>_<task>``,
+``<model>_<task>-2``, ``-3``, ... that no file in ``DIR`` uses. ``DIR`` is checked (created,
+a folder, writable) before anything compiles; every file is written to a temporary file
+beside it and moved into place (:mod:`.output`). A Ctrl-C during a MuJoCo-plant episode
+writes the ticks done (the JSON says ``"interrupted": true`` and the number of ticks); the
+MJX plant runs the episode as one program, and a Ctrl-C there loses it.
+
+Exit codes (:func:`main`):
+
+- 0: the command finished (whether or not the task was achieved);
+- 2: bad arguments or input files: argparse's errors (with the usage) and every
+  ``ValueError``, ``FileNotFoundError``, ``NotADirectoryError``, ``IsADirectoryError``,
+  ``PermissionError`` or ``FileExistsError`` a command raises, printed as
+  ``mppi-leg: error: <message>`` on stderr, without a traceback;
+- 3: a missing optional capability: a video without OpenGL or without imageio, a plot
+  without matplotlib (:class:`Unavailable`, or a ``ModuleNotFoundError`` of those modules);
+- 130: interrupted (Ctrl-C), after saving what there is;
+- 1: a bug: any other exception, with its traceback.
+
+Nothing outside this package imports it: it is the top layer (``options``: argument types
+and shared options; ``output``: the output folder and its files; ``run``,
 ``sweep_command``: the two commands).
 """
 
@@ -26,9 +44,32 @@ from pathlib import Path
 from mppi_jax import runtime
 from mppi_jax.cli.options import add_shared, finite_float, positive
 
-__all__ = ["main", "build_parser"]
+__all__ = ["main", "build_parser", "Unavailable", "EXIT_CODES", "USER_ERRORS"]
 
 PLANTS = ("mujoco", "mjx")
+
+#: The exit codes of ``mppi-leg`` (see the module docstring).
+EXIT_CODES = {"ok": 0, "bug": 1, "usage": 2, "unavailable": 3, "interrupted": 130}
+
+#: What a command raises for a bad argument or input file (exit 2, the message only).
+USER_ERRORS = (
+    ValueError,
+    FileNotFoundError,
+    NotADirectoryError,
+    IsADirectoryError,
+    PermissionError,
+    FileExistsError,
+)
+
+#: Optional modules, and the extra of ``mppi_jax`` that installs each.
+OPTIONAL_MODULES = {"matplotlib": "plot", "imageio": "video", "imageio_ffmpeg": "video"}
+
+
+class Unavailable(Exception):
+    """An optional capability a command needs is missing here (exit 3).
+
+    The message says what is missing and how to get it (e.g. ``no video: ...``).
+    """
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -66,9 +107,32 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="seconds (default: the task's, 3 for reach)",
     )
-    r.add_argument("--plant", choices=PLANTS, default="mujoco")
-    r.add_argument("--out", type=Path, default=Path("out"), help="output folder [out/]")
-    r.add_argument("--video", action="store_true", help="also render an mp4 (needs OpenGL)")
+    r.add_argument(
+        "--plant",
+        choices=PLANTS,
+        default="mujoco",
+        help="mujoco: MuJoCo's C plant, a host loop (Ctrl-C writes the ticks done); mjx: the "
+        "episode one compiled MJX program (Ctrl-C loses it) [mujoco]",
+    )
+    r.add_argument(
+        "--out",
+        type=Path,
+        default=Path("out"),
+        metavar="DIR",
+        help="output folder, checked before anything compiles; files DIR/<model>_<task>.*, "
+        "or <model>_<task>-2.*, -3.*, ... when those exist [out/]",
+    )
+    r.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="write DIR/<model>_<task>.* even if a run's files of that name exist (replacing them)",
+    )
+    r.add_argument(
+        "--video",
+        action="store_true",
+        help="also render an mp4 (needs OpenGL, e.g. MUJOCO_GL=egl, and the video extra: "
+        "imageio, imageio-ffmpeg; checked before the run)",
+    )
     r.add_argument("--seed", type=int, default=0, help="PRNG seed of the controller [0]")
     r.add_argument(
         "--governor",
@@ -151,20 +215,53 @@ def _add_sweep_parser(sub, models, tasks) -> None:
 
 
 def main(argv=None) -> int:
-    """Entry point of ``mppi-leg``.
+    """Entry point of ``mppi-leg``: parses ``argv``, runs the command, maps its errors.
 
     Args:
-      argv: arguments without the program name (default ``sys.argv[1:]``).
+      argv: arguments without the program name (default ``sys.argv[1:]``). Without a
+        command (none, or options first) the command is ``run``.
 
     Returns:
-      The exit code (0: the run finished). Bad arguments exit via ``SystemExit(2)`` with a
-      message naming the offending value.
+      The exit code: 0, 2, 3 or 130 (the module docstring). Bad arguments found by argparse
+      exit via ``SystemExit(2)`` (``--help``: ``SystemExit(0)``), with argparse's message
+      naming the offending value; any exception other than those mapped propagates (exit
+      1 with its traceback).
     """
     parser = build_parser()
     argv = list(sys.argv[1:] if argv is None else argv)
     if not argv or argv[0].startswith("-") and argv[0] not in ("-h", "--help"):
         argv = ["run", *argv]  # `run` is the default command
     args = parser.parse_args(argv)
+    try:
+        return _command(args, parser)
+    except KeyboardInterrupt:
+        print("mppi-leg: interrupted", file=sys.stderr)
+        return EXIT_CODES["interrupted"]
+    except Unavailable as e:
+        print(f"mppi-leg: {e}", file=sys.stderr)
+        return EXIT_CODES["unavailable"]
+    except ModuleNotFoundError as e:
+        extra = OPTIONAL_MODULES.get((e.name or "").split(".")[0])
+        if extra is None:
+            raise
+        print(
+            f"mppi-leg: {e.name} is not installed: pip install 'mppi_jax[{extra}]'",
+            file=sys.stderr,
+        )
+        return EXIT_CODES["unavailable"]
+    except USER_ERRORS as e:
+        print(f"mppi-leg: error: {_message(e)}", file=sys.stderr)
+        return EXIT_CODES["usage"]
+
+
+def _message(e: Exception) -> str:
+    """An error's message; an OS error's as ``<file>: <reason>``."""
+    if isinstance(e, OSError) and e.filename is not None and e.strerror:
+        return f"{e.filename}: {e.strerror}"
+    return str(e)
+
+
+def _command(args, parser) -> int:
     if not args.no_cpu_tuning:
         runtime.tune_cpu()  # before JAX starts its backend: XLA reads its flags once
     if args.command == "run":

@@ -1,14 +1,29 @@
-"""``mppi-leg run``: one closed-loop episode, its summary, plot, log and (optionally) video."""
+"""``mppi-leg run``: one closed-loop episode, its summary, plot, log and (optionally) video.
+
+In order: the arguments, the output folder and the stem of the files (:mod:`.output`), the
+video's and the plot's requirements, the controller (its memory estimate:
+:func:`mppi_jax.controller.check_memory`), the duration and start; then the compile and the
+episode; then the files: the log (``.npz``) and the summary (``.json``) together, then the
+plot (``.png``), then the video (``.mp4``), each written whole.
+"""
 
 from __future__ import annotations
 
 import json
 import math
 import sys
-from pathlib import Path
 
 import jax
 import numpy as np
+
+from mppi_jax.cli import EXIT_CODES, Unavailable
+from mppi_jax.cli.output import (
+    free_stem,
+    prepare_folder,
+    remove_files,
+    stem_taken,
+    write_files,
+)
 
 __all__ = ["run", "table", "jsonable"]
 
@@ -80,19 +95,56 @@ def split_named(pairs, parser, flag: str) -> dict:
     return out
 
 
+def _have(module: str) -> bool:
+    try:
+        __import__(module)
+    except ImportError:
+        return False
+    return True
+
+
+def _check_video(sim) -> None:
+    try:
+        sim.check_video()
+    except RuntimeError as e:
+        raise Unavailable(f"no video: {e}") from None
+    except ImportError as e:
+        name = (e.name or "imageio").split(".")[0]
+        raise Unavailable(
+            f"no video: {name} is not installed: pip install 'mppi_jax[video]' (imageio, "
+            "imageio-ffmpeg)"
+        ) from None
+
+
 def run(args, parser) -> int:
-    """Runs the ``run`` command; the exit code."""
+    """Runs the ``run`` command; the exit code (0, or 3 without a plot, or 130 interrupted).
+
+    Raises:
+      ValueError, NotADirectoryError, PermissionError: a bad argument or output folder,
+        before anything compiles (``main`` turns them into exit 2).
+      Unavailable: ``--video`` without OpenGL or imageio, before anything compiles.
+    """
     from mppi_jax import robots, sim
     from mppi_jax.plant import make_plant_params
     from mppi_jax.robots.planar_leg.governor import GOVERNOR_PARAMS
+    from mppi_jax.sim.log import num_ticks
 
     if args.task == "custom" and args.goal is None:
         parser.error("--task custom needs --goal X Z")
     if args.task != "custom" and args.goal is not None:
         parser.error(f"--goal is only used with --task custom (got --task {args.task})")
+    weights = split_named(args.weight, parser, "--weight")
+    settings = split_named(args.setting, parser, "--setting")
+
+    out = prepare_folder(args.out, "--out")
+    base = f"{args.model}_{args.task}"
+    stem = free_stem(out, base, args.overwrite)
+    if args.video:
+        _check_video(sim)
+    plots = _have("matplotlib")
 
     governor = {"auto": None, "on": True, "off": False}[args.governor]
-    setup = robots.build(
+    setup = robots.build(  # check_memory: a tick that cannot fit is refused here
         args.model,
         args.task,
         samples=args.samples,
@@ -105,8 +157,6 @@ def run(args, parser) -> int:
     scen = fam.scenario(args.task)
     duration = args.duration if args.duration is not None else scen.duration
     task_kw = fam.scenario_params(args.task, fam.stance(robot), args.goal)
-    weights = split_named(args.weight, parser, "--weight")
-    settings = split_named(args.setting, parser, "--setting")
     gov = {k: settings.pop(k) for k in list(settings) if k in GOVERNOR_PARAMS}
     if weights:
         task_kw["weights"] = weights
@@ -114,11 +164,10 @@ def run(args, parser) -> int:
         task_kw["settings"] = settings
     if gov and scen.kind == "goal":
         task_kw["governor"] = gov
-    try:
-        params = controller.make_params(sigma=args.sigma, temperature=args.temperature, **task_kw)
-        plant = make_plant_params(robot, args.kp, args.kd)
-    except ValueError as e:
-        parser.error(str(e))
+    params = controller.make_params(sigma=args.sigma, temperature=args.temperature, **task_kw)
+    plant = make_plant_params(robot, args.kp, args.kd)
+    dt = float(controller.config.dt)
+    n = num_ticks(dt, duration)  # at least one tick
 
     target = task_kw.get("goal")
     where = f"goal ({target[0]:.3f}, {target[1]:.3f}) m" if target is not None else scen.help
@@ -127,19 +176,52 @@ def run(args, parser) -> int:
         f"{args.plant} plant, N={args.samples} T={controller.config.horizon}",
         flush=True,
     )
-    key = jax.random.key(args.seed)
-    if args.plant == "mujoco":
-        log = sim.run_mujoco(
-            controller, params, plant, duration=duration, key=key, progress=args.progress
+    if stem != base:
+        print(
+            f"mppi-leg: {out / base}.* exists: writing {out / stem}.* (--overwrite replaces it)",
+            flush=True,
         )
-    else:
-        log = sim.run_mjx(controller, params, plant, duration=duration, key=key)
+    if not plots:
+        print(
+            "mppi-leg: matplotlib is not installed: no plot (pip install 'mppi_jax[plot]'); "
+            "the run writes its log and summary and exits with 3",
+            file=sys.stderr,
+            flush=True,
+        )
+    key = jax.random.key(args.seed)
+    interrupted = False
+    try:
+        if args.plant == "mujoco":
+            log = sim.run_mujoco(
+                controller, params, plant, duration=duration, key=key, progress=args.progress
+            )
+        else:
+            log = sim.run_mjx(controller, params, plant, duration=duration, key=key)
+    except sim.EpisodeInterrupted as e:
+        if e.log is None:
+            print("mppi-leg: interrupted before the first tick: nothing written", file=sys.stderr)
+            return EXIT_CODES["interrupted"]
+        log, interrupted = e.log, True
+        print(
+            f"mppi-leg: interrupted after {e.ticks} of {e.planned} ticks ({e.ticks * dt:g} s): "
+            "writing the episode so far",
+            file=sys.stderr,
+            flush=True,
+        )
+    except KeyboardInterrupt:
+        if args.plant != "mjx":
+            raise
+        print(
+            "mppi-leg: interrupted: the MJX plant runs the episode as one program, nothing of "
+            "it was kept; nothing written",
+            file=sys.stderr,
+        )
+        return EXIT_CODES["interrupted"]
     summary = sim.summarize(log, robot, controller.task, params.task)
+    ticks = len(log.t)
+    if interrupted:
+        summary["success"] = False  # the task's criteria are over the whole episode
 
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    stem = f"{args.model}_{args.task}"
-    png = sim.plot_episode(log, robot, out / f"{stem}.png", target=target)
     record = {
         "model": args.model,
         "task": args.task,
@@ -151,6 +233,9 @@ def run(args, parser) -> int:
         "stance_base": [float(v) for v in fam.stance(robot)],
         "plant": args.plant,
         "duration": duration,
+        "interrupted": interrupted,
+        "ticks": ticks,
+        "ticks_planned": n,
         "samples": args.samples,
         "horizon": controller.config.horizon,
         "sigma": [float(f"{v:.6g}") for v in np.asarray(params.sigma)],
@@ -163,18 +248,37 @@ def run(args, parser) -> int:
         "governor": args.governor,
         "summary": summary,
     }
-    js = out / f"{stem}.json"
-    js.write_text(json.dumps(jsonable(record), indent=2, allow_nan=False) + "\n")
-    npz = out / f"{stem}.npz"
-    np.savez_compressed(npz, **log._asdict())
+    text = json.dumps(jsonable(record), indent=2, allow_nan=False) + "\n"
 
     print(table(summary))
-    print(f"wrote {png}\nwrote {js}\nwrote {npz} (the episode log)")
+    if interrupted:
+        print(f"  {'interrupted':<22}  after {ticks} of {n} ticks ({ticks * dt:g} s)")
+    if not args.overwrite and stem_taken(out, stem):  # by another run, during this one
+        stem = free_stem(out, base)
+        print(f"mppi-leg: another run took that name meanwhile: writing {out / stem}.*")
+    path = {ext: out / f"{stem}.{ext}" for ext in ("npz", "json", "png", "mp4")}
+    if args.overwrite:
+        # Overwriting: an earlier run's plot and video go first, so that they are never left
+        # beside this run's log (the new ones come after it).
+        remove_files([path["png"], path["mp4"]])
+    write_files(
+        [
+            (path["npz"], lambda p: np.savez_compressed(p, **log._asdict())),
+            (path["json"], lambda p: p.write_text(text)),
+        ]
+    )
+    print(f"wrote {path['npz']} (the episode log)\nwrote {path['json']}", flush=True)
+    if plots:
+        write_files([(path["png"], lambda p: sim.plot_episode(log, robot, p, target=target))])
+        print(f"wrote {path['png']}", flush=True)
+    if interrupted:
+        return EXIT_CODES["interrupted"]
     if args.video:
         try:
-            vid = sim.render_video(log, robot, out / f"{stem}.mp4")
+            write_files([(path["mp4"], lambda p: sim.render_video(log, robot, p))])
         except RuntimeError as e:
-            print(f"mppi-leg: no video: {e}", file=sys.stderr)
-            return 3
-        print(f"wrote {vid}")
-    return 0
+            raise Unavailable(f"no video: {e}") from None
+        print(f"wrote {path['mp4']}")
+    if not plots:
+        raise Unavailable("no plot: matplotlib is not installed: pip install 'mppi_jax[plot]'")
+    return EXIT_CODES["ok"]
