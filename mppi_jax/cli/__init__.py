@@ -42,34 +42,19 @@ import sys
 from pathlib import Path
 
 from mppi_jax import runtime
-from mppi_jax.cli.options import add_shared, finite_float, positive
+from mppi_jax.cli.options import (
+    EXIT_CODES,
+    OPTIONAL_MODULES,
+    USER_ERRORS,
+    Unavailable,
+    add_shared,
+    finite_float,
+    positive,
+)
 
 __all__ = ["main", "build_parser", "Unavailable", "EXIT_CODES", "USER_ERRORS"]
 
 PLANTS = ("mujoco", "mjx")
-
-#: The exit codes of ``mppi-leg`` (see the module docstring).
-EXIT_CODES = {"ok": 0, "bug": 1, "usage": 2, "unavailable": 3, "interrupted": 130}
-
-#: What a command raises for a bad argument or input file (exit 2, the message only).
-USER_ERRORS = (
-    ValueError,
-    FileNotFoundError,
-    NotADirectoryError,
-    IsADirectoryError,
-    PermissionError,
-    FileExistsError,
-)
-
-#: Optional modules, and the extra of ``mppi_jax`` that installs each.
-OPTIONAL_MODULES = {"matplotlib": "plot", "imageio": "video", "imageio_ffmpeg": "video"}
-
-
-class Unavailable(Exception):
-    """An optional capability a command needs is missing here (exit 3).
-
-    The message says what is missing and how to get it (e.g. ``no video: ...``).
-    """
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -1,11 +1,44 @@
-"""The command line's argument types and the options its commands share."""
+"""The command line's contract (exit codes, errors), argument types and shared options."""
 
 from __future__ import annotations
 
 import argparse
 import math
 
-__all__ = ["positive", "finite_float", "gain_list", "named_values", "add_shared"]
+__all__ = [
+    "EXIT_CODES",
+    "USER_ERRORS",
+    "OPTIONAL_MODULES",
+    "Unavailable",
+    "positive",
+    "finite_float",
+    "gain_list",
+    "named_values",
+    "add_shared",
+]
+
+#: The exit codes of ``mppi-leg`` (see the module docstring).
+EXIT_CODES = {"ok": 0, "bug": 1, "usage": 2, "unavailable": 3, "interrupted": 130}
+
+#: What a command raises for a bad argument or input file (exit 2, the message only).
+USER_ERRORS = (
+    ValueError,
+    FileNotFoundError,
+    NotADirectoryError,
+    IsADirectoryError,
+    PermissionError,
+    FileExistsError,
+)
+
+#: Optional modules, and the extra of ``mppi_jax`` that installs each.
+OPTIONAL_MODULES = {"matplotlib": "plot", "imageio": "video", "imageio_ffmpeg": "video"}
+
+
+class Unavailable(Exception):
+    """An optional capability a command needs is missing here (exit 3).
+
+    The message says what is missing and how to get it (e.g. ``no video: ...``).
+    """
 
 
 def positive(kind):

@@ -16,7 +16,7 @@ import sys
 import jax
 import numpy as np
 
-from mppi_jax.cli import EXIT_CODES, Unavailable
+from mppi_jax.cli.options import EXIT_CODES, Unavailable
 from mppi_jax.cli.output import (
     free_stem,
     prepare_folder,
