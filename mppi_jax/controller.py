@@ -52,6 +52,7 @@ __all__ = [
     "ControllerState",
     "ControlOutput",
     "Controller",
+    "Rollout",
     "make_controller",
     "memory_estimate",
     "check_memory",
@@ -196,6 +197,27 @@ class ControlOutput(NamedTuple):
     reference: jax.Array
 
 
+class Rollout(NamedTuple):
+    """One rollout of given corrections, whole (:attr:`Controller.inspect`).
+
+    Attributes:
+      q, qd: the state after each step, ``(T, nq)``, ``(T, nv)``.
+      position: the task's observed position after each step (``task.observe``) ``(T, d)``.
+      reference: the task's reference of each step ``(T, d_ref)``.
+      terms: the weighted cost terms of each step, ``{name: (T,)}``.
+      zmp: the ZMP of each step in the world ``(T, 3)`` [m].
+      fz: the normal force of each step [N] ``(T,)``.
+    """
+
+    q: jax.Array
+    qd: jax.Array
+    position: jax.Array
+    reference: jax.Array
+    terms: dict
+    zmp: jax.Array
+    fz: jax.Array
+
+
 class Controller(NamedTuple):
     """A controller bound to a robot and a task.
 
@@ -205,11 +227,13 @@ class Controller(NamedTuple):
       step: jitted ``step(params, state, q, qd) -> (ControlOutput, ControllerState)``.
       make_params: ``make_params(*, sigma=None, temperature=None, **task_kw)``: validated
         :class:`ControllerParams` (the task's part from ``task.make_params(**task_kw)``).
-      cost_terms: jitted ``cost_terms(params, state, q, qd, u) -> {name: (T,)}``: the
-        weighted cost terms of one rollout of the corrections ``u`` ``(T, nu)`` from
-        ``(q, qd)`` (e.g. ``state.mppi.mean``), for logs; it changes no state. The terminal
-        terms are 0 but at the last step (a name they share with a stage term gets
-        `` (terminal)`` appended).
+      cost_terms: ``cost_terms(params, state, q, qd, u) -> {name: (T,)}``: the weighted cost
+        terms of one rollout of the corrections ``u`` ``(T, nu)`` from ``(q, qd)`` (e.g.
+        ``state.mppi.mean``), for logs; it changes no state. The terminal terms are 0 but at
+        the last step (a name they share with a stage term gets `` (terminal)`` appended).
+      inspect: jitted ``inspect(params, state, q, qd, u) -> Rollout``: that rollout whole
+        (its states, the task's observed position, the reference, the terms, the ZMP and
+        normal force of every step), e.g. to draw the planned motion.
       defaults: the default ``sigma`` ``(nu,)`` and ``temperature`` of ``make_params``.
     """
 
@@ -220,6 +244,7 @@ class Controller(NamedTuple):
     step: Any
     make_params: Any
     cost_terms: Any
+    inspect: Any
     defaults: dict
 
 
@@ -403,7 +428,7 @@ def make_controller(
                 named = {n: w[n] * v for n, v in stage.items()}
                 for n, v in last.items():
                     named[n if n not in named else f"{n} (terminal)"] = at_end * w[n] * v
-                return x1, named
+                return x1, (x1, named, cq.zmp, cq.normal_force)
             c = weighted_sum(stage, w) + jnp.where(k == T - 1, weighted_sum(last, w), 0.0)
             return x1, (c, cq.support_distance > 0)
 
@@ -495,15 +520,22 @@ def make_controller(
         new = ControllerState(mppi=ms, last_q=x0.q, last_qd=x0.qd, task=task_state)
         return result, new
 
-    def _cost_terms(params: ControllerParams, state: ControllerState, q, qd, u):
+    def _inspect(params: ControllerParams, state: ControllerState, q, qd, u) -> Rollout:
         _check_state(robot, q, qd)
         if jnp.shape(u) != (T, robot.nu):
             raise ValueError(
                 f"u has shape {jnp.shape(u)}; this controller needs ({T}, {robot.nu})."
             )
-        ok, x0, ref, _, tau_ff, frames, held, side = prepare(params, state, q, qd)
+        _, x0, ref, _, tau_ff, frames, held, side = prepare(params, state, q, qd)
         with_stops = config.joint_stops != "off"
-        return scan((params.task, tau_ff, frames, held, side), x0, ref, u, with_stops, True)
+        ctx = (params.task, tau_ff, frames, held, side)
+        x, terms, zmp, fz = scan(ctx, x0, ref, u, with_stops, True)
+        position = jax.vmap(task.observe)(x.q)
+        return Rollout(
+            q=x.q, qd=x.qd, position=position, reference=ref, terms=terms, zmp=zmp, fz=fz
+        )
+
+    inspect = jax.jit(_inspect)
 
     def init(params: ControllerParams, q, key) -> ControllerState:
         """Initial state: zero corrections about the holding torque, at position ``q``.
@@ -556,7 +588,8 @@ def make_controller(
         init=init,
         step=jax.jit(_step),
         make_params=make_params,
-        cost_terms=jax.jit(_cost_terms),
+        cost_terms=lambda *a: inspect(*a).terms,
+        inspect=inspect,
         defaults=defaults,
     )
 

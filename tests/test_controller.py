@@ -288,3 +288,24 @@ def test_memory_estimate_and_refusal(robots):
         ValueError, match=r"N=1000000000, T=50 needs about .* GiB.*at most about N="
     ):
         mj.make_controller(robot, task, huge)
+
+
+def test_inspect_a_rollout(rail):
+    """The planned motion, whole: the states, positions and terms of one rollout of the mean."""
+    robot, ctrl, params = rail
+    state = ctrl.init(params, robot.q0, jax.random.key(0))
+    q, qd = np.asarray(robot.q0, np.float32), np.zeros(robot.nv, np.float32)
+    out, state = ctrl.step(params, state, q, qd)
+    r = ctrl.inspect(params, state, q, qd, state.mppi.mean)
+    T = ctrl.config.horizon
+    assert r.q.shape == (T, robot.nq) and r.position.shape == (T, 2) and r.zmp.shape == (T, 3)
+    assert np.all(np.isfinite(r.q)) and np.all(r.fz > 0)
+    np.testing.assert_allclose(r.position, planar_leg.base_xz(planar_leg.planar_base(robot), r.q))
+    # The first step of the mean's rollout is the command's prediction, q_des (the step that
+    # produced the mean already shifted it by one: roll out the unshifted one instead).
+    u = jnp.concatenate(
+        [(out.tau_star - mj.static_torques(robot, q)[0])[None], state.mppi.mean[:-1]]
+    )
+    r0 = ctrl.inspect(params, state, q, qd, u)
+    np.testing.assert_allclose(r0.q[0], out.q_des, atol=1e-5)
+    assert set(r.terms) == set(ctrl.cost_terms(params, state, q, qd, state.mppi.mean))
