@@ -346,6 +346,33 @@ def test_resume_loses_nothing_redoes_nothing(swept, configs):
 
 
 @pytest.mark.slow
+def test_meta_lists_every_run(swept):
+    """The interrupted sweep and its resumption: two runs in meta.json, each as it ended."""
+    runs = json.loads((swept["out"] / "meta.json").read_text())["runs"]
+    first, second = runs[:2]
+    assert first["status"].startswith("error: Interrupt") and first["new_rows"] == 3
+    assert first["skipped"] == 0 and first["ended"] >= first["started"]
+    assert second["status"] == "complete" and second["new_rows"] == 5
+    assert second["skipped"] == 3 and second["rows_in_table"] == 8
+    for r in runs[:2]:
+        assert r["episodes"] == 8 and r["process_count"] == 1 and r["pid"] == os.getpid()
+        assert r["configurations"]["count"] == 8
+        assert r["configurations"]["groups"] == [
+            {
+                "model": "planar_leg",
+                "samples": 16,
+                "horizon": 5,
+                "duration": 1.0,
+                "weighting": "trajectory",
+                "zmp": "smooth",
+                "kind": "goal",
+                "episodes": 8,
+            }
+        ]
+        assert r["versions"]["local_devices"][0].startswith("cpu")
+
+
+@pytest.mark.slow
 def test_second_call_does_not_recompile(swept):
     """New traced values (sigma, lambda, gains, goal, weights, settings, seed): the same program."""
     n0 = sweep.compile_count()
@@ -390,7 +417,7 @@ def test_report(swept):
             assert f"{task}: cheapest configuration" in text
             assert f"N={c['samples']} T=5 sigma={c['sigma']:g}" in text
     meta = json.loads((out / "meta.json").read_text())
-    v = meta["versions"]
+    v = meta["runs"][-1]["versions"]
     assert v["jax"] == jax.__version__ and v["mujoco"] and v["mujoco_mjx"] and v["mppi_jax"]
     assert v["local_devices"][0].startswith("cpu")
 
@@ -519,7 +546,7 @@ def test_two_processes_two_devices_each(swept, background):
         assert [r["index"] for r in parts[i]] == [i, i + 2, i + 4, i + 6]
         assert all(r["process"] == i and r["n_devices"] == 2 for r in parts[i])
         assert all(r["chunk_size"] == TWO_DEVICE_CHUNK for r in parts[i])
-    merged = sweep.read_rows(out / "rows.jsonl")  # written by process 0
+    merged = sweep.read_rows(out / "merged.jsonl")  # written by process 0
     assert [r["index"] for r in merged] == list(range(8))
     ref = _by_key(swept["result"].merged)
     assert {r["key"] for r in merged} == set(ref)
@@ -528,10 +555,12 @@ def test_two_processes_two_devices_each(swept, background):
     # The merge step from the part files gives the same table.
     again = sweep.merge(out)
     assert [r["key"] for r in again] == [r["key"] for r in merged]
-    meta = json.loads((out / "meta-p1.json").read_text())["versions"]
+    meta = json.loads((out / "meta-p1.json").read_text())["runs"][-1]["versions"]
     assert meta["process_count"] == 2 and meta["process_index"] == 1
     assert meta["device_count"] == 4 and len(meta["local_devices"]) == 2
-    assert json.loads((out / "meta.json").read_text())["share"] == 8
+    run = json.loads((out / "meta.json").read_text())["runs"][-1]
+    assert run["share"] == 8 and run["process_count"] == 2 and run["status"] == "complete"
+    assert run["new_rows"] == 8 and [p["new_rows"] for p in run["processes"]] == [4, 4]
 
 
 @pytest.mark.slow

@@ -7,11 +7,55 @@ from pathlib import Path
 
 import jax
 
-__all__ = ["sweep"]
+__all__ = ["sweep", "read_configs"]
+
+
+def read_configs(path) -> list:
+    """The list of configuration dicts in the JSON file ``path`` (``--configs``).
+
+    Raises:
+      FileNotFoundError: if there is no such file.
+      PermissionError: if it cannot be read.
+      ValueError: if it is a folder, not UTF-8, not JSON (naming the line and column) or
+        not a JSON list; each naming the file.
+    """
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise FileNotFoundError(f"--configs {path}: no such file.") from None
+    except IsADirectoryError:
+        raise ValueError(f"--configs {path} is a folder, not a JSON file.") from None
+    except PermissionError:
+        raise PermissionError(f"--configs {path}: permission denied.") from None
+    except UnicodeDecodeError as e:
+        raise ValueError(
+            f"--configs {path}: not UTF-8 text ({e.reason} at byte {e.start})."
+        ) from None
+    try:
+        items = json.loads(text)
+    except json.JSONDecodeError as e:
+        raise ValueError(
+            f"--configs {path}: not valid JSON: {e.msg} at line {e.lineno} column {e.colno}."
+        ) from None
+    if not isinstance(items, list):
+        raise ValueError(
+            f"--configs {path}: expected a JSON list of configuration dicts, got a "
+            f"{type(items).__name__}."
+        )
+    return items
 
 
 def sweep(args, parser) -> int:
-    """Runs the ``sweep`` command; the exit code."""
+    """Runs the ``sweep`` command; the exit code.
+
+    A bad value in the grid or in ``--configs`` exits through ``parser.error`` (exit code 2,
+    the message naming it); the other user errors raise ``ValueError`` or ``OSError``
+    (``FileNotFoundError``, ``NotADirectoryError``, ``PermissionError``,
+    :class:`mppi_jax.sweep.FolderLocked`) with a message naming the culprit, all before
+    anything compiles: a missing or malformed ``--configs`` file, an ``--out`` that is a
+    file or not writable, a folder another sweep holds, a chunk too big for the memory.
+    """
     if args.distributed:
         kw = {
             k: v
@@ -26,17 +70,16 @@ def sweep(args, parser) -> int:
     from mppi_jax import sweep
 
     if args.merge_only:
-        rows = sweep.merge(args.out)
-        if not args.no_plots and rows:
-            sweep.report(rows, args.out)
-        print(f"merged {len(rows)} rows into {args.out / 'rows.csv'} and rows.jsonl")
+        rows = sweep.merge(args.out, plots=not args.no_plots)
+        print(f"merged {len(rows)} rows into {args.out / 'rows.csv'} and merged.jsonl")
         return 0
     try:
         if args.configs is not None:
-            items = json.loads(Path(args.configs).read_text())
-            if not isinstance(items, list):
-                parser.error(f"--configs {args.configs}: expected a JSON list of dicts")
-            configs = sweep.configs_from_dicts(items)
+            items = read_configs(args.configs)
+            try:
+                configs = sweep.configs_from_dicts(items)
+            except ValueError as e:
+                raise ValueError(f"--configs {args.configs}: {e}") from None
         else:
             weights, settings = [{}], [{}]
             for name, vals in args.weight:
@@ -67,7 +110,7 @@ def sweep(args, parser) -> int:
             )
         if args.limit is not None and args.limit < 0:
             raise ValueError(f"--limit {args.limit} must be >= 0.")
-    except ValueError as e:
+    except (ValueError, OSError) as e:
         parser.error(str(e))
     res = sweep.run_sweep(
         configs,
@@ -83,7 +126,7 @@ def sweep(args, parser) -> int:
         f"done; {len(res.rows)} rows of this process's share in {res.out}"
     )
     if res.merged is not None:
-        print(f"wrote {res.out / 'rows.csv'} and rows.jsonl ({len(res.merged)} rows)")
+        print(f"wrote {res.out / 'rows.csv'} and merged.jsonl ({len(res.merged)} rows)")
         summary = res.out / "summary.txt"
         if summary.is_file():
             print(summary.read_text(), end="")

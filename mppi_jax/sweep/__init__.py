@@ -13,7 +13,9 @@ The parts:
   weighting, ZMP variant, task kind), one program per group from the simulator's cache,
   the traced values (sigma, lambda, goal or path, weights, settings, gains, seed) batched
   with ``vmap`` in chunks sharded over the devices;
-- :mod:`.store`: :func:`run_sweep`: the rows files, resume by key, several processes;
+- :mod:`.files`: crash-safe files (replaced whole, or appended to) and the folder's lock;
+- :mod:`.store`: :func:`run_sweep`: the folder's files (what survives what), resume by
+  key, rejected lines, the list of runs, several processes;
 - :mod:`.report`: heat maps, compute time against N, the summary and :func:`cheapest`.
 
 Example::
@@ -25,9 +27,10 @@ Example::
 from mppi_jax.sim.mjx_plant import compile_count
 from mppi_jax.sweep.columns import COLUMNS, CONFIG_COLUMNS, METRIC_COLUMNS, RUN_COLUMNS
 from mppi_jax.sweep.config import CONFIG_KEYS, EpisodeConfig, configs_from_dicts, grid, task_kwargs
+from mppi_jax.sweep.files import FolderLocked
 from mppi_jax.sweep.report import cheapest, report
 from mppi_jax.sweep.run import metrics_from_log, run_configs
-from mppi_jax.sweep.store import SweepResult, merge, read_rows, run_sweep, versions
+from mppi_jax.sweep.store import RowsSkipped, SweepResult, merge, read_rows, run_sweep, versions
 
 __all__ = [
     "COLUMNS",
@@ -36,6 +39,8 @@ __all__ = [
     "METRIC_COLUMNS",
     "RUN_COLUMNS",
     "EpisodeConfig",
+    "FolderLocked",
+    "RowsSkipped",
     "SweepResult",
     "cheapest",
     "compile_count",

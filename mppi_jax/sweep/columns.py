@@ -2,16 +2,26 @@
 
 One row per episode, in the rows files (:mod:`.store`) and the report (:mod:`.report`):
 :data:`CONFIG_COLUMNS` (:func:`config_row`), :data:`METRIC_COLUMNS` (the names of
-:func:`mppi_jax.sim.summarize`'s dict) and :data:`RUN_COLUMNS`.
+:func:`mppi_jax.sim.summarize`'s dict) and :data:`RUN_COLUMNS`; :func:`row_problem` tells
+a row from a foreign or damaged line.
 """
 
 from __future__ import annotations
 
 import json
+import math
+import re
 
 from mppi_jax.sweep.config import EpisodeConfig, task_kwargs
 
-__all__ = ["CONFIG_COLUMNS", "METRIC_COLUMNS", "RUN_COLUMNS", "COLUMNS", "config_row"]
+__all__ = [
+    "CONFIG_COLUMNS",
+    "METRIC_COLUMNS",
+    "RUN_COLUMNS",
+    "COLUMNS",
+    "config_row",
+    "row_problem",
+]
 
 #: Columns of the rows table, in order: configuration, metrics, run.
 CONFIG_COLUMNS = (
@@ -104,3 +114,47 @@ def config_row(config: EpisodeConfig) -> dict:
         "weighting": c.weighting,
         "zmp": c.zmp,
     }
+
+
+_KEY = re.compile(r"[0-9a-f]{16}")
+
+
+def _is_int(v) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool)
+
+
+def _is_number(v) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def row_problem(row) -> str | None:
+    """Why ``row`` (a parsed JSON line) is not a sweep row; None if it is one.
+
+    A row has every column of :data:`COLUMNS`, a 16-hex-digit ``key``, an integer
+    ``index`` >= 0, positive integers ``samples`` and ``horizon``, a string ``task``, a
+    boolean ``success``, a finite ``wall_per_episode_s`` >= 0 and, for the ``custom`` task,
+    its goal (what the resume, the merge and the report read).
+    """
+    if not isinstance(row, dict):
+        return f"not a JSON object but a {type(row).__name__}"
+    missing = [c for c in COLUMNS if c not in row]
+    if missing:
+        more = f" and {len(missing) - 4} more" if len(missing) > 4 else ""
+        return f"missing columns {missing[:4]}{more}"
+    checks = (
+        ("key", isinstance(row["key"], str) and _KEY.fullmatch(row["key"]) is not None),
+        ("index", _is_int(row["index"]) and row["index"] >= 0),
+        ("samples", _is_int(row["samples"]) and row["samples"] > 0),
+        ("horizon", _is_int(row["horizon"]) and row["horizon"] > 0),
+        ("task", isinstance(row["task"], str)),
+        ("success", isinstance(row["success"], bool)),
+        ("wall_per_episode_s", _is_number(row["wall_per_episode_s"])),
+    )
+    bad = [k for k, ok in checks if not ok]
+    if bad:
+        return "bad " + ", ".join(f"{k}={row[k]!r}" for k in bad)
+    if row["wall_per_episode_s"] < 0:
+        return f"bad wall_per_episode_s={row['wall_per_episode_s']!r}"
+    if row["task"] == "custom" and not (_is_number(row["goal_x"]) and _is_number(row["goal_z"])):
+        return f"a custom task without its goal (goal_x={row['goal_x']!r})"
+    return None

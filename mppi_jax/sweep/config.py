@@ -5,7 +5,9 @@ of :class:`EpisodeConfig`. Every value is checked when the configuration is made
 message that names it: the names of tasks, cost weights and settings come from the robot
 family's registries (``SCENARIOS``, ``defaults.WEIGHTS``, ``defaults.SETTINGS``,
 ``governor.GOVERNOR_PARAMS``), and the task's parameters are built once through the
-controller's own ``make_params`` (the one set of rules).
+controller's own ``make_params`` (the one set of rules). Nothing is coerced: a bool or a
+string where a number goes is refused, as are a seed outside ``[0, 2**31)``, a duration
+shorter than one control tick and a configuration listed twice.
 """
 
 from __future__ import annotations
@@ -33,6 +35,7 @@ __all__ = [
     "EpisodeConfig",
     "grid",
     "configs_from_dicts",
+    "check_unique",
     "model_info",
     "task_kind",
     "task_kwargs",
@@ -176,20 +179,47 @@ def _values(name: str, values, example: str) -> list:
     return vals
 
 
+def _is_int(v) -> bool:
+    return isinstance(v, (int, np.integer)) and not isinstance(v, (bool, np.bool_))
+
+
 def _positive_int(name: str, v) -> int:
-    if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v <= 0:
+    if not _is_int(v) or v <= 0:
         raise ValueError(f"{name}={v!r} must be a positive integer (e.g. {name}=32).")
     return int(v)
 
 
+def _number(name: str, v) -> float:
+    """``v`` as a float; a bool, a string or anything else but a real number is refused."""
+    if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, float, np.integer, np.floating)):
+        raise ValueError(f"{name}={v!r} must be a number, not a {type(v).__name__}.")
+    return float(v)
+
+
 def _positive_float(name: str, v) -> float:
-    try:
-        f = float(v)
-    except (TypeError, ValueError):
-        f = float("nan")
-    if isinstance(v, bool) or not (math.isfinite(f) and f > 0):
+    f = _number(name, v)
+    if not (math.isfinite(f) and f > 0):
         raise ValueError(f"{name}={v!r} must be a finite number > 0.")
     return f
+
+
+def _gains(name: str, v):
+    """Gains as given (None, a number, or a number per actuator), each checked a number."""
+    if v is None:
+        return None
+    if isinstance(v, (list, tuple, np.ndarray)):
+        return tuple(_number(f"{name}[{i}]", x) for i, x in enumerate(v))
+    if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, float, np.integer, np.floating)):
+        raise ValueError(
+            f"{name}={v!r} must be a number or one number per actuator, not a {type(v).__name__}."
+        )
+    return float(v)
+
+
+def _string(name: str, v, example: str) -> str:
+    if not isinstance(v, str):
+        raise ValueError(f"{name}={v!r} must be a string, e.g. {example}.")
+    return v
 
 
 def _overrides(what: str, d, known, example: str) -> tuple[tuple[str, float], ...]:
@@ -202,24 +232,20 @@ def _overrides(what: str, d, known, example: str) -> tuple[tuple[str, float], ..
     for k, v in sorted(d.items()):
         if k not in known:
             raise ValueError(f"unknown {what} {k!r}: choose among {list(known)}.")
-        try:
-            f = float(v)
-        except (TypeError, ValueError):
-            raise ValueError(f"{what} {k}={v!r} must be a number.") from None
-        if isinstance(v, bool):
-            raise ValueError(f"{what} {k}={v!r} must be a number, not a bool.")
-        out.append((k, f))
+        out.append((k, _number(f"{what} {k}", v)))
     return tuple(out)
 
 
 def _goal(goal) -> tuple[float, float]:
-    g = np.asarray(goal, dtype=float)
-    if g.shape != (2,) or not np.all(np.isfinite(g)):
+    if not isinstance(goal, (list, tuple, np.ndarray)) or len(goal) != 2:
+        got = f"{len(goal)} values" if isinstance(goal, (list, tuple, np.ndarray)) else "no list"
         raise ValueError(
-            f"goal={goal!r} must be a finite base position (x, z) in metres, shape (2,); "
-            f"got shape {g.shape}."
+            f"goal={goal!r} must be a finite base position (x, z) in metres, shape (2,); got {got}."
         )
-    return float(g[0]), float(g[1])
+    g = tuple(_number(f"goal[{i}]", v) for i, v in enumerate(goal))
+    if not all(math.isfinite(v) for v in g):
+        raise ValueError(f"goal={goal!r} must be finite.")
+    return g
 
 
 @functools.lru_cache(maxsize=4096)
@@ -252,20 +278,45 @@ _DEFAULTS = {
 }
 
 
+#: Seeds are ``[0, SEED_END)`` (what ``jax.random.key`` takes without 64-bit integers).
+SEED_END = 2**31
+
+
 def _config(index: int, d: dict) -> EpisodeConfig:
-    """The validated configuration of the values ``d`` (every key of ``_DEFAULTS``)."""
+    """The validated configuration of the values ``d`` (every key of ``_DEFAULTS``).
+
+    Raises:
+      ValueError: naming the configuration's index, the key and the value.
+    """
+    try:
+        return _make_config(index, d)
+    except ValueError as e:
+        raise ValueError(f"configuration {index}: {e}") from None
+
+
+def _make_config(index: int, d: dict) -> EpisodeConfig:
     model, samples, horizon, task, goal, seed = (
         d[k] for k in ("model", "samples", "horizon", "task", "goal", "seed")
     )
-    weighting, zmp = d["weighting"], d["zmp"]
+    model = _string("model", model, "'planar_leg'")
+    weighting = _string("weighting", d["weighting"], "'trajectory'")
+    zmp = _string("zmp", d["zmp"], "'smooth'")
+    if task is not None:
+        task = _string("task", task, "'reach'")
     robot, fam = model_info(model)
     samples = _positive_int("samples", samples)
     horizon = fam.default_horizon(robot) if horizon is None else _positive_int("horizon", horizon)
-    ControllerConfig(num_samples=samples, horizon=horizon, weighting=weighting)
+    static = ControllerConfig(num_samples=samples, horizon=horizon, weighting=weighting)
     if zmp not in costs.ZMP_PENALTIES:
         raise ValueError(f"zmp={zmp!r}: choose one of {list(costs.ZMP_PENALTIES)}.")
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise ValueError(f"seed={seed!r} must be an integer >= 0.")
+    if not _is_int(seed) or not 0 <= seed < SEED_END:
+        raise ValueError(f"seed={seed!r} must be an integer >= 0 and < 2**31.")
+    duration = _positive_float("duration", d["duration"])
+    if duration < static.dt:
+        raise ValueError(
+            f"duration={duration:g} s is shorter than one control tick (dt={static.dt:g} s): "
+            f"give at least {static.dt:g} s."
+        )
     names = robots.task_names(fam)
     if goal is not None:
         if task not in (None, "custom"):
@@ -281,7 +332,7 @@ def _config(index: int, d: dict) -> EpisodeConfig:
             if task != "custom"
             else "task 'custom' needs a goal (x, z): give it in goals=[(x, z)] or 'goal'."
         )
-    plant = make_plant_params(robot, d["kp"], d["kd"])
+    plant = make_plant_params(robot, _gains("kp", d["kp"]), _gains("kd", d["kd"]))
     cfg = EpisodeConfig(
         model=model,
         samples=samples,
@@ -297,13 +348,35 @@ def _config(index: int, d: dict) -> EpisodeConfig:
         task=task,
         goal=goal,
         seed=int(seed),
-        duration=_positive_float("duration", d["duration"]),
+        duration=duration,
         weighting=weighting,
         zmp=zmp,
         index=index,
     )
     _check_params(model, task, goal, cfg.sigma, cfg.temperature, cfg.weights, cfg.settings)
     return cfg
+
+
+def check_unique(configs: Sequence[EpisodeConfig]) -> None:
+    """Refuses a list that holds the same configuration more than once.
+
+    Raises:
+      ValueError: naming the positions of the equal configurations (the first pairs).
+    """
+    first: dict = {}
+    pairs = []
+    for i, c in enumerate(configs):
+        j = first.setdefault(c.key(), i)
+        if j != i:
+            pairs.append((j, i))
+    if pairs:
+        named = ", ".join(f"{j} and {i}" for j, i in pairs[:3])
+        more = f" ({len(pairs)} repeats in all)" if len(pairs) > 3 else ""
+        raise ValueError(
+            f"the sweep lists the same configuration twice: configurations {named} are equal"
+            f"{more}; remove the duplicates (e.g. a value repeated in a list, such as seeds "
+            "[0, 0])."
+        )
 
 
 def grid(
@@ -352,9 +425,12 @@ def grid(
       The configurations.
 
     Raises:
-      ValueError: naming the bad value: an empty list (no task or goal at all included), a
-        non-positive N, T, sigma, temperature or duration, an unknown model, task, weight
-        or setting, a goal that is not ``(x, z)``, gains of the wrong length.
+      ValueError: naming the configuration's index and the bad value: an empty list (no
+        task or goal at all included), a non-positive N, T, sigma, temperature or duration,
+        a duration shorter than one control tick, a bool or a string where a number goes, a
+        seed outside ``[0, 2**31)``, an unknown model, task, weight or setting, a goal that
+        is not ``(x, z)``, gains of the wrong length; or a configuration listed twice
+        (a value repeated in a list).
     """
     lists = {
         "samples": _values("samples", samples, "samples=[32, 64]"),
@@ -377,10 +453,12 @@ def grid(
     axes = ("samples", "horizon", "sigma", "temperature", "kp", "kd", "weights", "settings")
     prod = itertools.product(*(lists[k] for k in axes), task_list, lists["seeds"])
     fixed = {"model": model, "duration": duration, "weighting": weighting, "zmp": zmp}
-    return [
+    out = [
         _config(i, {**dict(zip(axes, v)), "task": tg[0], "goal": tg[1], "seed": seed, **fixed})
         for i, (*v, tg, seed) in enumerate(prod)
     ]
+    check_unique(out)
+    return out
 
 
 def configs_from_dicts(items: Sequence[dict]) -> list[EpisodeConfig]:
@@ -392,7 +470,8 @@ def configs_from_dicts(items: Sequence[dict]) -> list[EpisodeConfig]:
     0.5, ``plant.KP``/``KD``, the task's weights and settings, task ``reach``, seed 0, 1 s).
 
     Raises:
-      ValueError: on an empty list, an unknown key or a bad value (see :func:`grid`).
+      ValueError: on an empty list, an unknown key, a bad value (see :func:`grid`) or a
+        configuration listed twice, naming the configurations' indices.
     """
     items = list(items)
     if not items:
@@ -414,4 +493,5 @@ def configs_from_dicts(items: Sequence[dict]) -> list[EpisodeConfig]:
         if values["task"] is None:
             values["task"] = "reach" if values["goal"] is None else "custom"
         out.append(_config(i, values))
+    check_unique(out)
     return out

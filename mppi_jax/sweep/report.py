@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from mppi_jax.sweep.config import CONFIG_KEYS
+from mppi_jax.sweep.files import atomic_open, write_atomic
 
 __all__ = ["cheapest", "report"]
 
@@ -142,7 +143,8 @@ def report(rows: Sequence[dict], out) -> list[Path]:
     episode against N, one line per T) and ``summary.txt`` (counts, a table per task and
     (N, T), and per task the cheapest setting whose episodes all met the task criteria:
     lowest N*T, then wall time). matplotlib (the ``plot`` extra) is imported here only;
-    without it only ``summary.txt`` is written.
+    without it only ``summary.txt`` is written. Each file is replaced whole
+    (:func:`mppi_jax.sweep.files.atomic_open`): an interruption leaves the old one.
 
     Returns:
       The paths written.
@@ -151,7 +153,7 @@ def report(rows: Sequence[dict], out) -> list[Path]:
     out.mkdir(parents=True, exist_ok=True)
     rows = list(rows)
     paths = [out / "summary.txt"]
-    paths[0].write_text(_summary_text(rows))
+    write_atomic(paths[0], _summary_text(rows))
     try:
         from matplotlib.backends.backend_agg import FigureCanvasAgg
         from matplotlib.figure import Figure
@@ -191,7 +193,8 @@ def report(rows: Sequence[dict], out) -> list[Path]:
                 lambda v: f"{v:.1f}",
                 rate=False,
             )
-        fig.savefig(out / name, dpi=100)
+        with atomic_open(out / name) as f:
+            fig.savefig(f, format="png", dpi=100)
         paths.append(out / name)
     fig = Figure(figsize=(6, 4), layout="constrained")
     FigureCanvasAgg(fig)
@@ -211,6 +214,7 @@ def report(rows: Sequence[dict], out) -> list[Path]:
     ax.set_title(f"compute time against N ({dev})")
     ax.grid(alpha=0.3)
     ax.legend()
-    fig.savefig(out / "compute_vs_N.png", dpi=100)
+    with atomic_open(out / "compute_vs_N.png") as f:
+        fig.savefig(f, format="png", dpi=100)
     paths.append(out / "compute_vs_N.png")
     return paths

@@ -30,7 +30,7 @@ import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from mppi_jax import robots
-from mppi_jax.controller import Controller, ControllerParams
+from mppi_jax.controller import Controller, ControllerParams, check_memory
 from mppi_jax.plant import PlantParams, make_plant_params
 from mppi_jax.sim.log import (
     EpisodeLog,
@@ -175,7 +175,10 @@ def run_configs(
       The rows (dicts of ``COLUMNS``), in the order of ``configs`` within each group.
 
     Raises:
-      ValueError: if ``chunk`` is not a positive integer or ``devices`` is empty.
+      ValueError: if ``chunk`` is not a positive integer, ``devices`` is empty, or a
+        group's chunk would not fit a device's memory
+        (:func:`mppi_jax.controller.check_memory` of ``N`` and the chunk's episodes per
+        device), before anything is compiled.
     """
     devices = tuple(jax.local_devices() if devices is None else devices)
     if not devices:
@@ -192,9 +195,17 @@ def run_configs(
     groups: dict = {}
     for c in configs:
         groups.setdefault(c.static(), []).append(c)
-    rows = []
+    # Every group's controller and chunk first, its memory checked: a chunk that cannot fit
+    # is refused before anything compiles (not after the groups before it have run).
+    plans = []
     for static, members in groups.items():
         controller = controller_for(members[0])
+        size = (group_sizes or {}).get(static, len(members))
+        c_size = _round_up(min(size, CHUNK_CAP) if chunk is None else int(chunk), n_dev)
+        check_memory(controller.robot, controller.config, batch=c_size // n_dev, device=devices[0])
+        plans.append((members, controller, c_size))
+    rows = []
+    for members, controller, c_size in plans:
         robot, task = controller.robot, controller.task
         dt = float(controller.config.dt)
         n_ticks = num_ticks(dt, members[0].duration)
@@ -204,8 +215,6 @@ def run_configs(
         fixed = jax.device_put(
             (jnp.asarray(q0, robot.dtype), jnp.asarray(start.array(robot.dtype))), replicated
         )
-        size = (group_sizes or {}).get(static, len(members))
-        c_size = _round_up(min(size, CHUNK_CAP) if chunk is None else int(chunk), n_dev)
         for lo in range(0, len(members), c_size):
             part = members[lo : lo + c_size]
             padded = list(part) + [part[-1]] * (c_size - len(part))
