@@ -292,7 +292,8 @@ def check_memory(robot: Robot, config: ControllerConfig, batch: int = 1, device=
       robot: the robot.
       config: the controller's configuration (``N``, ``T``).
       batch: episodes vmapped together (the sweeps' chunk).
-      device: the device (default the first of ``jax.devices()``).
+      device: the device (default the first of ``jax.local_devices()``: under
+        ``jax.distributed`` another process's devices have no memory statistics here).
 
     Returns:
       The estimate [bytes] (:func:`memory_estimate`).
@@ -302,7 +303,7 @@ def check_memory(robot: Robot, config: ControllerConfig, batch: int = 1, device=
         largest ``N`` that would fit.
     """
     need = memory_estimate(robot, config, batch)
-    dev = device if device is not None else jax.devices()[0]
+    dev = device if device is not None else jax.local_devices()[0]
     have = _device_memory(dev)
     if have is not None and need > 0.9 * have:
         per_n = need / config.num_samples

@@ -39,6 +39,7 @@ import hashlib
 import io
 import json
 import math
+import numbers
 import os
 import platform
 import re
@@ -561,7 +562,9 @@ def run_sweep(
     check_unique(configs)
     if limit is not None and (isinstance(limit, bool) or not isinstance(limit, int) or limit < 0):
         raise ValueError(f"limit={limit!r} must be an integer >= 0 (or None: no limit).")
-    if chunk is not None and (isinstance(chunk, bool) or not isinstance(chunk, int) or chunk <= 0):
+    if chunk is not None and (
+        isinstance(chunk, bool) or not isinstance(chunk, numbers.Integral) or chunk <= 0
+    ):
         raise ValueError(f"chunk={chunk!r} must be a positive integer (e.g. chunk=32).")
     out = check_folder(out)
     pid, n_proc = jax.process_index(), jax.process_count()
