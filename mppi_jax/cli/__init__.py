@@ -186,7 +186,7 @@ def _add_sweep_parser(sub, models, tasks) -> None:
     s.add_argument(
         "--merge-only",
         action="store_true",
-        help="only merge DIR/rows*.jsonl into DIR/rows.* (and the report)",
+        help="only merge DIR/rows*.jsonl into DIR/merged.jsonl and DIR/rows.csv (and the report)",
     )
     d = s.add_argument_group("multi-process (one process per host)")
     d.add_argument(

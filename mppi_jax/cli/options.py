@@ -28,6 +28,7 @@ USER_ERRORS = (
     IsADirectoryError,
     PermissionError,
     FileExistsError,
+    BlockingIOError,  # a sweep folder locked by another sweep (sweep.FolderLocked)
 )
 
 #: Optional modules, and the extra of ``mppi_jax`` that installs each.
