@@ -281,7 +281,7 @@ def test_memory_estimate_and_refusal(robots):
     st = ctrl.init(p, robot.q0, jax.random.key(0))
     q, qd = np.asarray(robot.q0, np.float32), np.zeros(robot.nv, np.float32)
     used = ctrl.step.lower(p, st, q, qd).compile().memory_analysis().temp_size_in_bytes
-    est = mj.controller.memory_estimate(robot, cfg)
+    est = mj.memory.memory_estimate(robot, cfg)
     assert used <= est <= 1.25 * used, (used, est)
     huge = mj.ControllerConfig(num_samples=10**9, horizon=50)
     with pytest.raises(

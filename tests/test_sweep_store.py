@@ -455,12 +455,13 @@ def test_grid_values_are_not_coerced():
 def test_huge_chunk_refused_before_compiling(tmp_path, monkeypatch):
     """N x chunk past the memory: refused with the estimate and the N that fits."""
     import mppi_jax.controller as controller
+    import mppi_jax.memory as memory
 
-    monkeypatch.setattr(controller, "_device_memory", lambda device: 2**28)  # 256 MiB
+    monkeypatch.setattr(memory, "_device_memory", lambda device: 2**28)  # 256 MiB
     cfgs = sweep.grid(samples=[50_000], horizon=[5], seeds=list(range(8)))
     robot = sweep.config.model_info("planar_leg")[0]
     cc = controller.ControllerConfig(num_samples=50_000, horizon=5)
-    assert controller.memory_estimate(robot, cc) < 0.5 * 2**28  # one episode fits ...
+    assert memory.memory_estimate(robot, cc) < 0.5 * 2**28  # one episode fits ...
     n0 = sweep.compile_count()
     with pytest.raises(ValueError, match=r"N=50000, T=5, 8 episodes at once needs about .* GiB"):
         sweep.run_sweep(cfgs, tmp_path, progress=False)  # ... eight at once do not

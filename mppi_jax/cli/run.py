@@ -2,7 +2,7 @@
 
 In order: the arguments, the output folder and the stem of the files (:mod:`.output`), the
 video's and the plot's requirements, the controller (its memory estimate:
-:func:`mppi_jax.controller.check_memory`), the duration and start; then the compile and the
+:func:`mppi_jax.memory.check_memory`), the duration and start; then the compile and the
 episode; then the files: the log (``.npz``) and the summary (``.json``) together, then the
 plot (``.png``), then the video (``.mp4``), each written whole.
 """

@@ -14,8 +14,10 @@ The parts:
   the traced values (sigma, lambda, goal or path, weights, settings, gains, seed) batched
   with ``vmap`` in chunks sharded over the devices;
 - :mod:`.files`: crash-safe files (replaced whole, or appended to) and the folder's lock;
-- :mod:`.store`: :func:`run_sweep`: the folder's files (what survives what), resume by
-  key, rejected lines, the list of runs, several processes;
+- :mod:`.store`: the folder's files (what survives what), reading the rows, rejected
+  lines, :func:`merge`;
+- :mod:`.session`: :func:`run_sweep`: the lock, resume by key, the list of runs in
+  ``meta.json``, several processes;
 - :mod:`.report`: heat maps, compute time against N, the summary and :func:`cheapest`.
 
 Example::
@@ -30,7 +32,8 @@ from mppi_jax.sweep.config import CONFIG_KEYS, EpisodeConfig, configs_from_dicts
 from mppi_jax.sweep.files import FolderLocked
 from mppi_jax.sweep.report import cheapest, report
 from mppi_jax.sweep.run import metrics_from_log, run_configs
-from mppi_jax.sweep.store import RowsSkipped, SweepResult, merge, read_rows, run_sweep, versions
+from mppi_jax.sweep.session import run_sweep
+from mppi_jax.sweep.store import RowsSkipped, SweepResult, merge, read_rows, versions
 
 __all__ = [
     "COLUMNS",

@@ -30,7 +30,8 @@ import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from mppi_jax import robots
-from mppi_jax.controller import Controller, ControllerParams, check_memory
+from mppi_jax.controller import Controller, ControllerParams
+from mppi_jax.memory import check_memory
 from mppi_jax.plant import PlantParams, make_plant_params
 from mppi_jax.sim.log import (
     EpisodeLog,
@@ -177,7 +178,7 @@ def run_configs(
     Raises:
       ValueError: if ``chunk`` is not a positive integer, ``devices`` is empty, or a
         group's chunk would not fit a device's memory
-        (:func:`mppi_jax.controller.check_memory` of ``N`` and the chunk's episodes per
+        (:func:`mppi_jax.memory.check_memory` of ``N`` and the chunk's episodes per
         device), before anything is compiled.
     """
     devices = tuple(jax.local_devices() if devices is None else devices)
