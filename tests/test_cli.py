@@ -319,6 +319,7 @@ def test_no_matplotlib_writes_the_log_and_exits_3(setup, tmp_path, capsys, monke
     ]
 
 
+@pytest.mark.slow
 def test_sigint_writes_the_ticks_done(tmp_path):
     """Ctrl-C during the episode: exit 130, a valid truncated log and summary."""
     env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))

@@ -375,6 +375,7 @@ def big_folder(tmp_path_factory):
     return out, old, new, sources, merge_s
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGINT], ids=["SIGKILL", "SIGINT"])
 def test_merge_killed_at_random_moments(big_folder, sig):
     """A merge of 50,000 rows killed at random moments: every file old or new, whole.
