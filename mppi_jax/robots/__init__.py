@@ -117,5 +117,12 @@ def build(
       ValueError: for an unknown task, or a model no family takes.
     """
     robot = _robot(model) if model in MODELS else load_robot(model)
-    kind = family_of(robot).scenario(task).kind
+    fam = family_of(robot)
+    kind = fam.scenario(task).kind
+    # The family's defaults given explicitly (a replayed run's, a sweep's) are the same
+    # controller as None: one cache entry, one compile.
+    if type(horizon) is int and horizon == fam.default_horizon(robot):
+        horizon = None
+    if kind != "goal" or (governor is not None and bool(governor) == fam.default_governor(robot)):
+        governor = None
     return _setup(model, kind, samples, horizon, weighting, zmp, joint_stops, governor)

@@ -170,7 +170,9 @@ def _signature(args) -> str:
     return str(tree) + str([(jnp.shape(x), str(jnp.result_type(x))) for x in leaves])
 
 
-def compiled_episode(controller, n_ticks: int, substeps: int, args, *, batch=None, mesh=None):
+def compiled_episode(
+    controller, n_ticks: int, substeps: int, args, *, batch=None, mesh=None, on_compile=None
+):
     """The compiled episode program for ``args`` (cached), and its compile time [s].
 
     Args:
@@ -182,6 +184,8 @@ def compiled_episode(controller, n_ticks: int, substeps: int, args, *, batch=Non
       batch: ``None`` for one episode, else the batch size ``B`` (vmapped episodes).
       mesh: a 1-D ``jax.sharding.Mesh`` to shard the batch over (``q0`` and ``start``
         replicated); ``None``: wherever JAX puts it.
+      on_compile: on a cache miss, called with None before the compile and with its wall
+        time [s] after it (not called on a hit).
 
     Returns:
       ``(program, compile_s)``; ``compile_s`` is 0 on a cache hit.
@@ -201,11 +205,15 @@ def compiled_episode(controller, n_ticks: int, substeps: int, args, *, batch=Non
             b = jax.sharding.NamedSharding(mesh, spec)
             r = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec())
             kw = {"in_shardings": (b, b, b, r, r), "out_shardings": b}
+    if on_compile is not None:
+        on_compile(None)
     t0 = time.perf_counter()
     program = jax.jit(fn, **kw).lower(*args).compile()
     dt = time.perf_counter() - t0
     _COMPILES["n"] += 1
     _COMPILED[key] = (program, controller)
+    if on_compile is not None:
+        on_compile(dt)
     return program, dt
 
 
@@ -222,7 +230,7 @@ def _to_host(rows: dict) -> dict:
     }
 
 
-def _run(controller, params, plant, key, q0, batch, duration) -> EpisodeLog:
+def _run(controller, params, plant, key, q0, batch, duration, on_compile=None) -> EpisodeLog:
     robot = controller.robot
     dt = float(controller.config.dt)
     n = num_ticks(dt, duration)
@@ -231,7 +239,7 @@ def _run(controller, params, plant, key, q0, batch, duration) -> EpisodeLog:
     start = start_quantities(robot, q_init)
     q0_arr = jnp.asarray(q_init, robot.dtype)
     args = (params, plant, key, q0_arr, jnp.asarray(start.array(robot.dtype)))
-    fn, _ = compiled_episode(controller, n, sub, args, batch=batch)
+    fn, _ = compiled_episode(controller, n, sub, args, batch=batch, on_compile=on_compile)
     t0 = time.perf_counter()
     rows = jax.block_until_ready(fn(*args))
     wall = time.perf_counter() - t0
@@ -243,7 +251,14 @@ def _run(controller, params, plant, key, q0, batch, duration) -> EpisodeLog:
 
 
 def run_mjx(
-    controller, params, plant: PlantParams | None = None, *, duration=3.0, q0=None, key=None
+    controller,
+    params,
+    plant: PlantParams | None = None,
+    *,
+    duration=3.0,
+    q0=None,
+    key=None,
+    on_compile=None,
 ) -> EpisodeLog:
     """Runs one closed-loop episode on the MJX plant (compiled once per shape, cached).
 
@@ -257,6 +272,8 @@ def run_mjx(
       duration: simulated time [s].
       q0: initial position ``(nq,)``; default the stance keyframe. Zero velocity.
       key: PRNG key of the controller (default ``jax.random.key(0)``).
+      on_compile: called with None before the episode's compile and with its wall time [s]
+        after it; not called when the program is already compiled (cached).
 
     Returns:
       The :class:`EpisodeLog`. The episode is one program: a Ctrl-C during it raises a plain
@@ -268,7 +285,7 @@ def run_mjx(
     """
     plant = make_plant_params(controller.robot) if plant is None else plant
     key = jax.random.key(0) if key is None else key
-    return _run(controller, params, plant, key, q0, None, duration)
+    return _run(controller, params, plant, key, q0, None, duration, on_compile)
 
 
 def run_mjx_batch(

@@ -71,6 +71,7 @@ def run_mujoco(
     substeps: int | None = None,
     progress: bool = False,
     stop: Callable[[int], bool] | None = None,
+    on_compile: Callable[[float | None], None] | None = None,
 ) -> EpisodeLog:
     """Runs the controller in closed loop on the MuJoCo C plant.
 
@@ -94,6 +95,9 @@ def run_mujoco(
       substeps: plant steps per tick; default ``dt / timestep`` (5 for 200 Hz and 1 ms).
       progress: print a line every 0.5 s of simulated time to stderr.
       stop: ``stop(k) -> bool``, asked before every tick; True ends the episode there.
+      on_compile: called with None just before the warm-up call (the compile, unless the
+        controller's step is already compiled for these shapes) and with its wall time [s]
+        after it (a caller's progress message; nothing is printed here).
 
     Returns:
       The :class:`EpisodeLog` (fewer than ``round(duration / dt)`` rows if ``stop`` ended it).
@@ -141,7 +145,8 @@ def run_mujoco(
     }
     done = [0]  # ticks finished, for the log of an interrupted episode
     try:
-        _loop(controller, params, plant, key, q_init, d, start, sub, n, rows, done, progress, stop)
+        episode = (controller, params, plant, key, q_init, d, start, sub, n, rows, done)
+        _loop(*episode, progress, stop, on_compile)
     except KeyboardInterrupt as e:
         k = done[0]
         log = finish_log(_head(rows, k), task, start, dt) if k else None
@@ -155,7 +160,9 @@ def _head(rows: dict, k: int) -> dict:
     return {name: v[:k] for name, v in rows.items()}
 
 
-def _loop(controller, params, plant, key, q_init, d, start, sub, n, rows, done, progress, stop):
+def _loop(
+    controller, params, plant, key, q_init, d, start, sub, n, rows, done, progress, stop, on_compile
+):
     """Compiles the controller, then runs the ticks into ``rows``, counting them in ``done``."""
     robot, task = controller.robot, controller.task
     m = robot.mj_model
@@ -167,9 +174,14 @@ def _loop(controller, params, plant, key, q_init, d, start, sub, n, rows, done, 
     bad_qacc = int(mujoco.mjtWarning.mjWARN_BADQACC)
     state = controller.init(params, q_init, key)
     # Warm-up: compile and run once; the result is discarded (the step is a pure function).
+    if on_compile is not None:
+        on_compile(None)
+    t0 = time.perf_counter()
     warm, _ = jax.block_until_ready(
         controller.step(params, state, q_init.astype(cdt), np.zeros(robot.nv, cdt))
     )
+    if on_compile is not None:
+        on_compile(time.perf_counter() - t0)
     rows["reference"] = np.zeros((n, np.size(warm.reference)))
 
     nu = robot.nu

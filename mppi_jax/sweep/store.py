@@ -47,6 +47,7 @@ from typing import NamedTuple
 
 import jax
 
+from mppi_jax.provenance import git_commit, package_versions
 from mppi_jax.sweep.columns import COLUMNS, row_problem
 from mppi_jax.sweep.files import (
     LineAppender,
@@ -286,27 +287,15 @@ def sort_rows(rows: Iterable[dict]) -> list[dict]:
 
 
 def versions() -> dict:
-    """Versions of the stack and the devices (recorded in ``meta.json``)."""
-    from importlib import metadata
+    """Versions of the stack, the git commit and the devices (recorded in ``meta.json``).
 
-    import mujoco
-
-    import mppi_jax
-
-    def ver(dist):
-        try:
-            return metadata.version(dist)
-        except metadata.PackageNotFoundError:
-            return None
-
+    :func:`mppi_jax.provenance.package_versions`, ``git``
+    (:func:`mppi_jax.provenance.git_commit`), and the platform and devices.
+    """
     devs = jax.local_devices()
     return {
-        "python": platform.python_version(),
-        "jax": jax.__version__,
-        "jaxlib": ver("jaxlib"),
-        "mujoco": mujoco.__version__,
-        "mujoco_mjx": ver("mujoco-mjx"),
-        "mppi_jax": mppi_jax.__version__,
+        **package_versions(),
+        "git": git_commit(),
         "platform": platform.platform(),
         "machine": platform.machine(),
         "backend": jax.default_backend(),

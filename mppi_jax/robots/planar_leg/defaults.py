@@ -21,7 +21,10 @@ __all__ = [
     "HORIZON_FREE_BASE",
     "SIGMA_FREE_BASE_JOINT",
     "WEIGHTS",
+    "WEIGHT_DOCS",
     "SETTINGS",
+    "SETTING_DOCS",
+    "FREE_PITCH_ONLY",
     "default_horizon",
     "default_sigma",
     "default_weights",
@@ -42,39 +45,94 @@ HORIZON_FREE_BASE = 6
 SIGMA_FREE_BASE_JOINT = 0.015
 
 #: The weight of each cost term of the family's tasks (names as their ``stage_cost`` returns
-#: them; the units make each weighted term dimensionless).
+#: them; the units make each weighted term dimensionless). One line on each:
+#: :data:`WEIGHT_DOCS`.
 WEIGHTS = {
-    "goal": 1.0e4,  # squared base position error [1/m^2] (pseudo-Huber beyond goal_delta)
-    "velocity": 2.0e3,  # squared error from the goal-seeking base velocity [s^2/m^2]
-    "accel": 500.0,  # horizontal CoM acceleration from -accel_gain (v_com - v*) [s^4/m^2]
-    "pitch": 1.0e3,  # squared base pitch [1/rad^2] (free-pitch base)
-    "pitch_rate": 1000.0,  # pitch rate from -pitch_gain * pitch [s^2/rad^2] (free-pitch base)
-    "zmp": 1000.0,  # ZMP outside the sole shrunk by zmp_margin (the seed: 1000)
-    "capture": 1000.0,  # capture point outside the sole shrunk by capture_margin
-    "unilateral": 1.0,  # squared normal-force shortfall below fz_min [1/N^2]
-    "friction": 1.0e4,  # squared excess of |ft|/fz over mu
-    "limits": 1.0e5,  # squared joint-limit violation inside limit_margin [1/rad^2]
-    "effort": 0.0,  # squared torque correction [1/(N m)^2]
-    "stop_press": 10.0,  # shortfall of a stopped joint's press into its stop [1/(N m)^2]
-    "terminal": 4.0,  # the tracking terms count (1 + this) times at the horizon's end
+    "goal": 1.0e4,
+    "velocity": 2.0e3,
+    "accel": 500.0,
+    "pitch": 1.0e3,
+    "pitch_rate": 1000.0,
+    "zmp": 1000.0,
+    "capture": 1000.0,
+    "unilateral": 1.0,
+    "friction": 1.0e4,
+    "limits": 1.0e5,
+    "effort": 0.0,
+    "stop_press": 10.0,
+    "terminal": 4.0,
 }
 
-#: The shapes of the cost terms (traced, like the weights; see ``costs``).
-SETTINGS = {
-    "goal_delta": 0.02,  # beyond this the goal term grows linearly [m] (inf: quadratic)
-    "approach_gain": 4.0,  # gain of the goal-seeking velocity -k (p - goal) [1/s]
-    "max_speed": 0.15,  # cap of its norm [m/s]
-    "max_speed_x": float("inf"),  # cap of its horizontal part [m/s] (free-pitch base)
-    "pitch_gain": 4.0,  # gain of the pitch-seeking rate [1/s]
-    "accel_gain": 10.0,  # rate at which the CoM velocity is asked to follow v* [1/s]
-    "accel_deadband": 0.3,  # CoM acceleration errors below this cost nothing [m/s^2]
-    "fz_min": 15.0,  # normal force the foot must keep [N]
-    "mu": 0.6,  # friction the foot may use (below the plant's, for margin)
-    "zmp_margin": 0.01,  # distance the ZMP keeps from the sole's edges [m]
-    "capture_margin": 0.02,  # distance the capture point keeps from them [m]
-    "limit_margin": 0.05,  # distance the joints keep from their limits [rad]
-    "stop_margin": 3.0,  # torque a stopped joint presses into its stop beyond holding [N m]
+#: What each of :data:`WEIGHTS` weighs, with its unit (``mppi-leg weights`` prints them).
+WEIGHT_DOCS = {
+    "goal": "squared base position error [1/m^2] (pseudo-Huber beyond goal_delta)",
+    "velocity": "squared error from the goal-seeking base velocity [s^2/m^2]",
+    "accel": "horizontal CoM acceleration from -accel_gain (v_com - v*) [s^4/m^2]",
+    "pitch": "squared base pitch [1/rad^2]",
+    "pitch_rate": "pitch rate from -pitch_gain * pitch [s^2/rad^2]",
+    "zmp": "ZMP outside the sole shrunk by zmp_margin (the seed: 1000)",
+    "capture": "capture point outside the sole shrunk by capture_margin",
+    "unilateral": "squared normal-force shortfall below fz_min [1/N^2]",
+    "friction": "squared excess of |ft|/fz over mu",
+    "limits": "squared joint-limit violation inside limit_margin [1/rad^2]",
+    "effort": "squared torque correction [1/(N m)^2]",
+    "stop_press": "shortfall of a stopped joint's press into its stop [1/(N m)^2]",
+    "terminal": "the tracking terms count (1 + this) times at the horizon's end",
 }
+
+#: The shapes of the cost terms (traced, like the weights; see ``costs``). One line on each:
+#: :data:`SETTING_DOCS`.
+SETTINGS = {
+    "goal_delta": 0.02,
+    "approach_gain": 4.0,
+    "max_speed": 0.15,
+    "max_speed_x": float("inf"),
+    "pitch_gain": 4.0,
+    "accel_gain": 10.0,
+    "accel_deadband": 0.3,
+    "fz_min": 15.0,
+    "mu": 0.6,
+    "zmp_margin": 0.01,
+    "capture_margin": 0.02,
+    "limit_margin": 0.05,
+    "stop_margin": 3.0,
+}
+
+#: What each of :data:`SETTINGS` sets, with its unit (``mppi-leg weights`` prints them).
+SETTING_DOCS = {
+    "goal_delta": "beyond this the goal term grows linearly [m] (inf: quadratic)",
+    "approach_gain": "gain of the goal-seeking velocity -k (p - goal) [1/s]",
+    "max_speed": "cap of its norm [m/s]",
+    "max_speed_x": "cap of its horizontal part [m/s]",
+    "pitch_gain": "gain of the pitch-seeking rate [1/s]",
+    "accel_gain": "rate at which the CoM velocity is asked to follow v* [1/s]",
+    "accel_deadband": "CoM acceleration errors below this cost nothing [m/s^2]",
+    "fz_min": "normal force the foot must keep [N]",
+    "mu": "friction the foot may use (below the plant's, for margin)",
+    "zmp_margin": "distance the ZMP keeps from the sole's edges [m]",
+    "capture_margin": "distance the capture point keeps from them [m]",
+    "limit_margin": "distance the joints keep from their limits [rad]",
+    "stop_margin": "torque a stopped joint presses into its stop beyond holding [N m]",
+}
+
+#: The weights, settings and governor parameters only a free-pitch base uses (the rail leg's
+#: cost has no such term, and its governor no balance constraint: they are ignored there).
+FREE_PITCH_ONLY = frozenset(
+    {
+        "com_margin",
+        "accel",
+        "pitch",
+        "pitch_rate",
+        "capture",
+        "max_speed_x",
+        "pitch_gain",
+        "accel_gain",
+        "accel_deadband",
+        "capture_margin",
+    }
+)
+
+assert WEIGHT_DOCS.keys() == WEIGHTS.keys() and SETTING_DOCS.keys() == SETTINGS.keys()
 
 
 def default_horizon(robot: Robot) -> int:

@@ -51,10 +51,16 @@ __all__ = [
     "Governor",
     "make_governor",
     "GOVERNOR_PARAMS",
+    "GOVERNOR_PARAM_DOCS",
 ]
 
 #: The governor's default parameters (see :class:`GovernorParams`).
 GOVERNOR_PARAMS = {"com_margin": 0.02, "ref_speed": float("inf")}
+#: One line on each of :data:`GOVERNOR_PARAMS` (``mppi-leg weights`` prints them).
+GOVERNOR_PARAM_DOCS = {
+    "com_margin": "how far inside the sole the static CoM of the projected goal stays [m]",
+    "ref_speed": "speed of the reference towards the projected goal [m/s] (inf: it jumps)",
+}
 
 #: Weight of the squared constraint violations against the squared goal error; at the
 #: optimum a violation is about ``|p - goal| / penalty`` [m] (0.05 mm for a goal 0.5 m off).
