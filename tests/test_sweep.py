@@ -1,7 +1,8 @@
 """Hyperparameter sweeps (mppi_jax.sweep, `mppi-leg sweep`).
 
-One small grid (N=16, T=5, two sigmas, the reach task and the goal above the leg, two seeds,
-1 s episodes: 8 episodes in two chunks of 4) is compiled once in this process and shared by
+One small grid (N=16, T=5, two sigma scales, the reach task and the goal above the leg, two
+seeds, 1 s episodes: 8 episodes in two chunks of 4) is compiled once in this process (or
+reused from examples/sweep_from_python.py's test, the same static configuration) and shared by
 the tests through module-scoped fixtures. The tracking tasks compile a program of their own
 (another task is another program), so they have a separate test (slow). The multi-device
 and multi-process runs need their own processes (XLA_FLAGS must be set before jax is
@@ -27,12 +28,15 @@ from mppi_jax.plant import make_plant_params
 from mppi_jax.robots import planar_leg
 from mppi_jax.robots.planar_leg.tasks import REACH_TIME, SETTLE_TOL, SLIP_TOL
 from mppi_jax.sim.metrics import LIFT_TICK, SLIP_TICK
+from mppi_jax.sweep import session
+from mppi_jax.sweep.columns import config_row
+from mppi_jax.sweep.run import controller_for, episode_inputs
 
 ROOT = Path(__file__).resolve().parents[1]
 GRID = dict(
     samples=[16],
     horizon=[5],
-    sigma=[0.03, 0.05],
+    sigma=[0.6, 1.0],  # scales of the rail leg's 0.05: 0.03 and 0.05 on every joint
     tasks=["reach", "unreachable-up"],
     seeds=[0, 1],
     duration=1.0,
@@ -44,8 +48,8 @@ CLI_GRID = [
     "--horizon",
     "5",
     "--sigma",
-    "0.03",
-    "0.05",
+    "0.6",
+    "1",
     "--task",
     "reach",
     "unreachable-up",
@@ -199,7 +203,7 @@ def test_grid_and_keys(configs):
     assert sweep.task_kwargs(configs[2])["goal"][1] == pytest.approx(0.85)
     cfg = sweep.configs_from_dicts([{"samples": 16, "goal": [0.1, 0.6], "seed": 3}])[0]
     assert cfg.task == "custom" and cfg.goal == (0.1, 0.6) and cfg.kp == (30.0, 30.0, 15.0)
-    assert cfg.sigma is None  # the controller's per-joint default
+    assert cfg.sigma == 1.0  # a scale of the model's per-joint default noise
     # Every named task of the family's one registry is a sweep task (custom: with a goal).
     named = [t for t in robots.task_names() if t != "custom"]
     assert {c.task for c in sweep.grid(samples=[16], tasks=named)} == set(named)
@@ -211,6 +215,50 @@ def test_grid_and_keys(configs):
     assert s.static() == configs[0].static() and s.key() != configs[0].key()
     assert sweep.task_kwargs(s)["governor"] == {"ref_speed": 0.05}
     assert sweep.task_kwargs(s)["settings"] == {"max_speed": 0.1}
+
+
+def test_sigma_scales_the_models_per_joint_noise():
+    """A swept sigma scales the model's per-joint noise; what is not swept is the model's."""
+    free = sweep.grid(model="planar_leg_free", samples=[16], sigma=[1.0, 0.5], tasks=["reach"])
+    rows = [config_row(c) for c in free]
+    assert [r["sigma"] for r in rows] == [1.0, 0.5]
+    assert [r["sigma_joints"] for r in rows] == ["0.015 0.05 0.05", "0.0075 0.025 0.025"]
+    controller = controller_for(free[0])
+    params = [episode_inputs(controller, c)[0] for c in free]
+    # Not swept (scale 1): the defaults, the hip's 0.015 included, as `mppi-leg run`'s.
+    np.testing.assert_allclose(params[0].sigma, controller.defaults["sigma"])
+    np.testing.assert_allclose(params[0].sigma, [0.015, 0.05, 0.05], rtol=1e-6)
+    np.testing.assert_allclose(params[1].sigma, [0.0075, 0.025, 0.025], rtol=1e-6)
+    assert float(params[0].task.weights["capture"]) == 5000.0  # the free leg's own default
+    assert float(params[0].task.cost.max_speed_x) == pytest.approx(0.025)
+    # None is the defaults too: the same configuration, the same key.
+    assert sweep.grid(samples=[16], sigma=[None])[0].key() == sweep.grid(samples=[16])[0].key()
+    # On the rail leg (0.05 on every joint) the scales 0.6 and 1 are 0.03 and 0.05.
+    rail = sweep.grid(**GRID)
+    assert {config_row(c)["sigma_joints"] for c in rail} == {"0.03 0.03 0.03", "0.05 0.05 0.05"}
+
+
+def test_progress_counts_warm_chunks_only(monkeypatch, capsys):
+    """The compile is announced, then its time; the rate and the ETA leave it out."""
+    clock = {"t": 100.0}
+    monkeypatch.setattr(session.time, "perf_counter", lambda: clock["t"])
+    cfgs = sweep.grid(**GRID)
+    other = sweep.grid(**{**GRID, "samples": [32]})
+    groups = {c.key(): c.static() for c in [*cfgs, *other]}
+    bar = session._Progress(16, 0, True, groups)
+    bar.compiling(cfgs[0].static(), 4, None)
+    clock["t"] += 30.0  # the compile
+    bar.compiling(cfgs[0].static(), 4, 30.0)
+    clock["t"] += 2.0  # the first chunk, warm
+    bar.update(4, "N=16 T=5", cfgs[0].key())
+    err = capsys.readouterr().err.splitlines()
+    assert (
+        "sweep: compiling N=16, T=5 (planar_leg, goal task, 1 s episodes, 4 per call; "
+        "first call) ..." in err
+    )
+    assert "sweep: compiled in 30.0 s" in err
+    # 4 episodes in the 2 s after the compile: 2 episodes/s, 12 more in 6 s, one more compile.
+    assert "4/16    2.00 ep/s  eta     6 s + 1 compile" in err[-1], err[-1]
 
 
 @pytest.mark.parametrize(
@@ -378,7 +426,7 @@ def test_second_call_does_not_recompile(swept):
     n0 = sweep.compile_count()
     cfgs = sweep.grid(
         samples=[16],
-        sigma=[0.04],
+        sigma=[0.8],
         temperature=[0.7],
         kp=[20.0],
         kd=[0.5],
@@ -423,7 +471,7 @@ def test_report(swept):
 
 
 def test_cheapest_picks_lowest_NT_then_time():
-    def row(N, T, ok, wall, sigma=0.05):
+    def row(N, T, ok, wall, sigma=1.0):
         return {
             "model": "m",
             "samples": N,
@@ -446,14 +494,14 @@ def test_cheapest_picks_lowest_NT_then_time():
         row(16, 5, True, 0.1),  # one failed seed: not eligible
         row(32, 5, True, 0.3),
         row(32, 5, True, 0.3),
-        row(16, 10, True, 0.2, sigma=0.03),
-        row(16, 10, True, 0.2, sigma=0.03),
-        row(32, 5, True, 0.25, sigma=0.03),
+        row(16, 10, True, 0.2, sigma=0.6),
+        row(16, 10, True, 0.2, sigma=0.6),
+        row(32, 5, True, 0.25, sigma=0.6),
     ]
     best = sweep.cheapest(rows)
     # Three settings have N*T = 160 and all their episodes succeeded; N=16 T=10 is fastest.
     assert best["config"]["samples"] == 16 and best["config"]["horizon"] == 10
-    assert best["config"]["sigma"] == 0.03 and best["wall_per_episode_s"] == 0.2
+    assert best["config"]["sigma"] == 0.6 and best["wall_per_episode_s"] == 0.2
     assert best["episodes"] == 2
     assert sweep.cheapest([row(16, 5, False, 0.1)]) is None
 
@@ -463,7 +511,7 @@ def test_cli_sweep_limit_then_rest(swept, tmp_path, capsys):
     """`mppi-leg sweep --limit 2` stops after 2 rows; the rerun adds the other 2 only."""
     out = tmp_path / "cli"
     n0 = sweep.compile_count()
-    args = ["sweep", *CLI_GRID, "--sigma", "0.03", "--chunk", str(CHUNK), "--out", str(out)]
+    args = ["sweep", *CLI_GRID, "--sigma", "0.6", "--chunk", str(CHUNK), "--out", str(out)]
     assert cli.main([*args, "--limit", "2", "--no-plots"]) == 0
     assert len(sweep.read_rows(out / "rows.jsonl")) == 2
     assert cli.main(args) == 0
@@ -498,7 +546,7 @@ def test_cli_sweep_bad_args(args, needle, capsys, tmp_path):
     assert needle.split(".*")[0] in capsys.readouterr().err
 
 
-# Reach (sigma 0.03 seed 1, sigma 0.05 seed 0) and the goal above the leg (sigma 0.03 seed 1).
+# Reach (sigma x0.6 seed 1, x1 seed 0) and the goal above the leg (sigma x0.6 seed 1).
 @pytest.mark.slow
 @pytest.mark.parametrize("index", [1, 4, 3])
 def test_cross_check_mujoco_plant(swept, configs, index):
@@ -518,7 +566,8 @@ def test_cross_check_mujoco_plant(swept, configs, index):
     robot, fam, controller = robots.build(cfg.model, cfg.task, samples=16, horizon=5)
     goal = fam.scenario_params(cfg.task, fam.stance(robot))["goal"]
     np.testing.assert_allclose((row["goal_x"], row["goal_z"]), goal)
-    params = controller.make_params(sigma=cfg.sigma, temperature=cfg.temperature, goal=goal)
+    sigma = sweep.joint_sigma(cfg.model, cfg.sigma)  # the scale times the defaults
+    params = controller.make_params(sigma=sigma, temperature=cfg.temperature, goal=goal)
     plant = make_plant_params(robot, cfg.kp, cfg.kd)
     key = jax.random.key(cfg.seed)
     log = sim.run_mujoco(controller, params, plant, duration=cfg.duration, key=key)
@@ -575,8 +624,12 @@ def test_tracking_tasks_in_one_chunk():
     )
     assert len({c.static() for c in cfgs}) == 1 and cfgs[0].static()[-1] == "track"
     n0 = sweep.compile_count()
-    rows = sweep.run_configs(cfgs, chunk=2)
+    calls = []
+    rows = sweep.run_configs(cfgs, chunk=2, on_compile=lambda *a: calls.append(a))
     assert sweep.compile_count() == n0 + 1
+    # The compile announced (seconds None), then its time.
+    assert [c[:2] for c in calls] == [(cfgs[0].static(), 2)] * 2
+    assert calls[0][2] is None and calls[1][2] == pytest.approx(rows[0]["compile_s"], abs=1e-3)
     assert [r["task"] for r in rows] == ["track-circle", "track-steps"]
     for r in rows:
         assert list(r) == list(sweep.COLUMNS)

@@ -28,7 +28,7 @@ from mppi_jax.sweep.columns import config_row
 
 ROOT = Path(__file__).resolve().parents[1]
 ENV = dict(os.environ, PYTHONPATH=str(ROOT), JAX_PLATFORMS="cpu")
-GRID = dict(samples=[16], horizon=[5], sigma=[0.03, 0.05], tasks=["reach"], seeds=[0, 1])
+GRID = dict(samples=[16], horizon=[5], sigma=[0.6, 1.0], tasks=["reach"], seeds=[0, 1])
 
 _TEMPLATE = {c: None for c in sweep.COLUMNS} | {
     "model": "planar_leg",
@@ -37,7 +37,8 @@ _TEMPLATE = {c: None for c in sweep.COLUMNS} | {
     "goal_z": 0.6,
     "samples": 16,
     "horizon": 5,
-    "sigma": 0.05,
+    "sigma": 1.0,
+    "sigma_joints": "0.05 0.05 0.05",
     "temperature": 0.5,
     "kp": "30 30 15",
     "kd": "1 1 0.5",
@@ -422,7 +423,7 @@ def test_merge_killed_at_random_moments(big_folder, sig):
     "items, needle",
     [
         ([{}, {"sigma": True}], "configuration 1: sigma=True must be a number, not a bool"),
-        ([{"sigma": "0.05"}], "configuration 0: sigma='0.05' must be a number, not a str"),
+        ([{"sigma": "0.5"}], "configuration 0: sigma='0.5' must be a number, not a str"),
         ([{"kp": "30"}], "configuration 0: kp='30' must be a number or one number per"),
         ([{"kd": [1, 1, False]}], r"configuration 0: kd\[2\]=False must be a number"),
         ([{"temperature": "hot"}], "temperature='hot' must be a number, not a str"),

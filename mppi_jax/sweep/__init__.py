@@ -12,7 +12,8 @@ The parts:
 - :mod:`.run`: :func:`run_configs`: groups by what compiles (model, N, T, duration,
   weighting, ZMP variant, task kind), one program per group from the simulator's cache,
   the traced values (sigma, lambda, goal or path, weights, settings, gains, seed) batched
-  with ``vmap`` in chunks sharded over the devices;
+  with ``vmap`` in chunks sharded over the devices; every value not given is the model's
+  default, and a sigma is a scale of the model's per-joint default noise;
 - :mod:`.files`: crash-safe files (replaced whole, or appended to) and the folder's lock;
 - :mod:`.store`: the folder's files (what survives what), reading the rows, rejected
   lines, :func:`merge`;
@@ -22,13 +23,20 @@ The parts:
 
 Example::
 
-    configs = sweep.grid(samples=[32, 64], sigma=[0.03, 0.05], tasks=["reach"], seeds=[0, 1])
+    configs = sweep.grid(samples=[32, 64], sigma=[0.6, 1.0], tasks=["reach"], seeds=[0, 1])
     result = sweep.run_sweep(configs, "out/sweep", plots=True)
 """
 
 from mppi_jax.sim.mjx_plant import compile_count
 from mppi_jax.sweep.columns import COLUMNS, CONFIG_COLUMNS, METRIC_COLUMNS, RUN_COLUMNS
-from mppi_jax.sweep.config import CONFIG_KEYS, EpisodeConfig, configs_from_dicts, grid, task_kwargs
+from mppi_jax.sweep.config import (
+    CONFIG_KEYS,
+    EpisodeConfig,
+    configs_from_dicts,
+    grid,
+    joint_sigma,
+    task_kwargs,
+)
 from mppi_jax.sweep.files import FolderLocked
 from mppi_jax.sweep.report import cheapest, report
 from mppi_jax.sweep.run import metrics_from_log, run_configs
@@ -49,6 +57,7 @@ __all__ = [
     "compile_count",
     "configs_from_dicts",
     "grid",
+    "joint_sigma",
     "merge",
     "metrics_from_log",
     "read_rows",

@@ -12,7 +12,7 @@ import json
 import math
 import re
 
-from mppi_jax.sweep.config import EpisodeConfig, task_kwargs
+from mppi_jax.sweep.config import EpisodeConfig, joint_sigma, task_kwargs
 
 __all__ = [
     "CONFIG_COLUMNS",
@@ -34,6 +34,7 @@ CONFIG_COLUMNS = (
     "samples",
     "horizon",
     "sigma",
+    "sigma_joints",
     "temperature",
     "kp",
     "kd",
@@ -104,6 +105,7 @@ def config_row(config: EpisodeConfig) -> dict:
         "samples": c.samples,
         "horizon": c.horizon,
         "sigma": c.sigma,
+        "sigma_joints": " ".join(f"{v:.6g}" for v in joint_sigma(c.model, c.sigma)),
         "temperature": c.temperature,
         "kp": " ".join(f"{v:g}" for v in c.kp),
         "kd": " ".join(f"{v:g}" for v in c.kd),

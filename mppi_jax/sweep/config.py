@@ -37,6 +37,7 @@ __all__ = [
     "configs_from_dicts",
     "check_unique",
     "model_info",
+    "joint_sigma",
     "task_kind",
     "task_kwargs",
 ]
@@ -50,10 +51,10 @@ class EpisodeConfig:
       model: shipped model name (``mppi_jax.robot.MODELS``).
       samples: MPPI ``N`` (static: one compile per value).
       horizon: MPPI ``T`` (static).
-      sigma: noise std as a fraction of every torque limit, one value broadcast over the
-        joints (traced); ``None``: the controller's per-joint default (the family's
-        ``default_sigma``: 0.05 on every joint of the rail leg, 0.015 on the hip of the
-        free-pitch leg).
+      sigma: the noise as a scale of the model's per-joint default noise (traced; the
+        family's ``default_sigma``: 0.05 of the torque limit on every joint of the rail
+        leg, 0.015 on the hip of the free-pitch leg): 1.0 is the defaults, 0.5 half of them
+        on every joint (:func:`joint_sigma`).
       temperature: MPPI lambda, relative (traced).
       kp: Eq 4 proportional gains, one per actuator (traced).
       kd: Eq 4 damping gains, one per actuator (traced).
@@ -75,7 +76,7 @@ class EpisodeConfig:
     model: str
     samples: int
     horizon: int
-    sigma: float | None
+    sigma: float
     temperature: float
     kp: tuple[float, ...]
     kd: tuple[float, ...]
@@ -146,6 +147,16 @@ def task_kind(model: str, task: str) -> str:
 def _stance(model: str) -> tuple[float, ...]:
     robot, fam = model_info(model)
     return tuple(float(v) for v in fam.stance(robot))
+
+
+def joint_sigma(model: str, scale: float) -> np.ndarray:
+    """The per-joint noise ``(nu,)`` of a sigma ``scale``: the model's defaults times it.
+
+    As fractions of the torque limits (``make_params``' ``sigma``), computed in float64 (the
+    controller then rounds it once to the robot's float type).
+    """
+    robot, fam = model_info(model)
+    return np.asarray(fam.default_sigma(robot), float) * float(scale)
 
 
 def task_kwargs(config: EpisodeConfig) -> dict:
@@ -255,7 +266,9 @@ def _check_params(model, task, goal, sigma, temperature, weights, settings) -> N
         model, 1, 1, sigma, temperature, (), (), weights, settings, task, goal, 0, 1.0
     )
     controller = robots.build(model, task).controller  # the family's defaults; no compile
-    controller.make_params(sigma=sigma, temperature=temperature, **task_kwargs(cfg))
+    controller.make_params(
+        sigma=joint_sigma(model, sigma), temperature=temperature, **task_kwargs(cfg)
+    )
 
 
 #: The defaults of a configuration's fields (:func:`grid`'s, :func:`configs_from_dicts`'s).
@@ -263,7 +276,7 @@ _DEFAULTS = {
     "model": "planar_leg",
     "samples": 100,
     "horizon": None,
-    "sigma": None,
+    "sigma": 1.0,
     "temperature": TEMPERATURE,
     "kp": None,
     "kd": None,
@@ -337,7 +350,7 @@ def _make_config(index: int, d: dict) -> EpisodeConfig:
         model=model,
         samples=samples,
         horizon=horizon,
-        sigma=None if d["sigma"] is None else _positive_float("sigma", d["sigma"]),
+        sigma=1.0 if d["sigma"] is None else _positive_float("sigma", d["sigma"]),
         temperature=_positive_float("temperature", d["temperature"]),
         kp=tuple(float(x) for x in plant.kp),
         kd=tuple(float(x) for x in plant.kd),
@@ -384,7 +397,7 @@ def grid(
     model: str = "planar_leg",
     samples: Sequence[int] = (100,),
     horizon: Sequence[int | None] = (None,),
-    sigma: Sequence[float | None] = (None,),
+    sigma: Sequence[float | None] = (1.0,),
     temperature: Sequence[float] = (TEMPERATURE,),
     kp: Sequence = (None,),
     kd: Sequence = (None,),
@@ -407,8 +420,8 @@ def grid(
       model: shipped model name.
       samples: MPPI N values (positive integers).
       horizon: MPPI T values (positive integers; ``None``: the model's default).
-      sigma: noise values, fractions of the torque limits (> 0), one for every joint;
-        ``None``: the controller's per-joint default.
+      sigma: noise scales (> 0) of the model's per-joint default noise: 1.0 (or
+        ``None``) is the defaults, 0.5 half of them on every joint.
       temperature: MPPI lambda values (> 0).
       kp: Kp values, each a number or one per actuator (>= 0; ``None``: ``plant.KP``).
       kd: Kd values, as ``kp`` (``None``: ``plant.KD``).
@@ -435,7 +448,7 @@ def grid(
     lists = {
         "samples": _values("samples", samples, "samples=[32, 64]"),
         "horizon": _values("horizon", horizon, "horizon=[5]"),
-        "sigma": _values("sigma", sigma, "sigma=[0.03, 0.05]"),
+        "sigma": _values("sigma", sigma, "sigma=[0.6, 1.0]"),
         "temperature": _values("temperature", temperature, "temperature=[0.5]"),
         "kp": _values("kp", kp, "kp=[(30, 30, 15)]"),
         "kd": _values("kd", kd, "kd=[(1, 1, 0.5)]"),
@@ -466,8 +479,9 @@ def configs_from_dicts(items: Sequence[dict]) -> list[EpisodeConfig]:
 
     Keys: :data:`CONFIG_KEYS` (``model, samples, horizon, sigma, temperature, kp, kd,
     weights, settings, task`` or ``goal`` ``[x, z]``, ``seed, duration, weighting, zmp``);
-    the defaults are :func:`grid`'s (N=100, the model's T, the controller's sigma, lambda
-    0.5, ``plant.KP``/``KD``, the task's weights and settings, task ``reach``, seed 0, 1 s).
+    the defaults are :func:`grid`'s (N=100, the model's T, sigma scale 1.0: the model's
+    per-joint noise, lambda 0.5, ``plant.KP``/``KD``, the task's weights and settings,
+    task ``reach``, seed 0, 1 s).
 
     Raises:
       ValueError: on an empty list, an unknown key, a bad value (see :func:`grid`) or a

@@ -105,6 +105,10 @@ def _summary_text(rows: Sequence[dict]) -> str:
     return "\n".join(lines) + "\n"
 
 
+#: Axis labels of the heat maps (the rows' column names otherwise).
+_AXIS_LABELS = {"samples": "N (samples)", "horizon": "T (horizon)", "sigma": "sigma (x default)"}
+
+
 def _heat(ax, rows, xk, yk, value, title, fmt, rate):
     xs = sorted({r[xk] for r in rows}, key=_order)
     ys = sorted({r[yk] for r in rows}, key=_order)
@@ -125,8 +129,8 @@ def _heat(ax, rows, xk, yk, value, title, fmt, rate):
     )
     ax.set_xticks(range(len(xs)), [_num(x) for x in xs])
     ax.set_yticks(range(len(ys)), [_num(y) for y in ys])
-    ax.set_xlabel(xk)
-    ax.set_ylabel(yk)
+    ax.set_xlabel(_AXIS_LABELS.get(xk, xk))
+    ax.set_ylabel(_AXIS_LABELS.get(yk, yk))
     ax.set_title(title)
     for i in range(len(ys)):
         for j in range(len(xs)):

@@ -45,7 +45,7 @@ from mppi_jax.sim.log import (
 from mppi_jax.sim.metrics import summarize
 from mppi_jax.sim.mjx_plant import compiled_episode, stack_params
 from mppi_jax.sweep.columns import METRIC_COLUMNS, config_row
-from mppi_jax.sweep.config import EpisodeConfig, task_kwargs
+from mppi_jax.sweep.config import EpisodeConfig, joint_sigma, task_kwargs
 
 __all__ = [
     "CHUNK_CAP",
@@ -83,12 +83,15 @@ def episode_inputs(
 ) -> tuple[ControllerParams, PlantParams, jax.Array]:
     """The traced inputs of ``config``'s episode: controller parameters, gains and PRNG key.
 
-    ``sigma`` (one value, or ``None`` for the controller's per-joint default) and
-    ``temperature`` go to ``controller.make_params`` with :func:`task_kwargs`.
+    The noise is ``config.sigma`` times the model's per-joint default
+    (:func:`mppi_jax.sweep.config.joint_sigma`); it and ``temperature`` go to
+    ``controller.make_params`` with :func:`task_kwargs`.
     """
     robot = controller.robot
     params = controller.make_params(
-        sigma=config.sigma, temperature=config.temperature, **task_kwargs(config)
+        sigma=joint_sigma(config.model, config.sigma),
+        temperature=config.temperature,
+        **task_kwargs(config),
     )
     gains = make_plant_params(robot, config.kp, config.kd)
     plant = PlantParams(gains.kp.astype(robot.dtype), gains.kd.astype(robot.dtype))
@@ -159,6 +162,7 @@ def run_configs(
     devices: Sequence | None = None,
     on_chunk: Callable[[list[dict]], None] | None = None,
     group_sizes: dict | None = None,
+    on_compile: Callable[[tuple, int, float | None], None] | None = None,
 ) -> list[dict]:
     """Runs episodes (no files): group by static config, compile once each, run in chunks.
 
@@ -171,6 +175,10 @@ def run_configs(
       group_sizes: sizes to base the default chunk on, per ``EpisodeConfig.static()``
         (a resumed sweep passes the full groups' sizes so that its chunks, hence its
         compiled programs, are those of the first run).
+      on_compile: ``on_compile(static, chunk, seconds)``, called for a group whose program
+        is not compiled yet: with ``seconds`` None before its compile, then with the
+        compile's wall time (``static``: :meth:`EpisodeConfig.static`; ``chunk``: episodes
+        per call). Not called for a group whose program is cached.
 
     Returns:
       The rows (dicts of ``COLUMNS``), in the order of ``configs`` within each group.
@@ -204,9 +212,9 @@ def run_configs(
         size = (group_sizes or {}).get(static, len(members))
         c_size = _round_up(min(size, CHUNK_CAP) if chunk is None else int(chunk), n_dev)
         check_memory(controller.robot, controller.config, batch=c_size // n_dev, device=devices[0])
-        plans.append((members, controller, c_size))
+        plans.append((static, members, controller, c_size))
     rows = []
-    for members, controller, c_size in plans:
+    for static, members, controller, c_size in plans:
         robot, task = controller.robot, controller.task
         dt = float(controller.config.dt)
         n_ticks = num_ticks(dt, members[0].duration)
@@ -227,8 +235,14 @@ def run_configs(
                 jnp.stack([x[2] for x in inputs]),
             )
             args = (*jax.device_put(batch, sharded), *fixed)
+            hook = None
+            if on_compile is not None:
+
+                def hook(seconds, static=static, c_size=c_size):
+                    on_compile(static, c_size, seconds)
+
             fn, compile_s = compiled_episode(
-                controller, n_ticks, substeps, args, batch=c_size, mesh=mesh
+                controller, n_ticks, substeps, args, batch=c_size, mesh=mesh, on_compile=hook
             )
             t0 = time.perf_counter()
             out = jax.block_until_ready(fn(*args))

@@ -156,36 +156,72 @@ def _gather_to_zero(payload: dict, tag: str, timeout_s: float) -> list[dict] | N
 
 
 class _Progress:
-    """A plain-text progress bar on stderr (carriage returns on a terminal, else lines)."""
+    """A plain-text progress bar on stderr (carriage returns on a terminal, else lines).
 
-    def __init__(self, total: int, done: int, enabled: bool):
+    The compiles are announced on lines of their own (:meth:`compiling`), and the rate and
+    the ETA count the warm chunks only: the time spent compiling is left out of the rate,
+    and the ETA says how many groups are still to compile (their compile comes on top).
+    """
+
+    def __init__(self, total: int, done: int, enabled: bool, groups: dict | None = None):
         self.total, self.done, self.enabled = total, done, enabled
         self.t0 = time.perf_counter()
         self.new = 0
+        self.compile_s = 0.0
+        self.groups = dict(groups or {})  # key -> static part, of the episodes to run
+        self.seen: set = set()  # the groups compiled or run so far
         self.tty = enabled and sys.stderr.isatty()
+        self.open = False  # a bar is on the terminal's current line
         self.show("start")
 
-    def update(self, k: int, note: str = "") -> None:
+    def update(self, k: int, note: str = "", key: str | None = None) -> None:
         self.done += k
         self.new += k
+        if key in self.groups:
+            self.seen.add(self.groups[key])
         self.show(note)
+
+    def compiling(self, static: tuple, chunk: int, seconds: float | None) -> None:
+        """Announces a group's compile (``seconds`` None) and then its time."""
+        self.seen.add(static)
+        if seconds is None:
+            model, n, t, duration, _, _, kind = static
+            self.line(
+                f"sweep: compiling N={n}, T={t} ({model}, {kind} task, {duration:g} s "
+                f"episodes, {chunk} per call; first call) ..."
+            )
+        else:
+            self.compile_s += seconds
+            self.line(f"sweep: compiled in {seconds:.1f} s")
+
+    def line(self, text: str) -> None:
+        if not self.enabled:
+            return
+        sys.stderr.write(("\n" if self.open else "") + text + "\n")
+        sys.stderr.flush()
+        self.open = False
 
     def show(self, note: str) -> None:
         if not self.enabled:
             return
         frac = self.done / self.total if self.total else 1.0
         bar = "#" * int(round(30 * frac))
-        el = time.perf_counter() - self.t0
-        rate = self.new / el if el > 0 and self.new else 0.0
+        warm = time.perf_counter() - self.t0 - self.compile_s
+        rate = self.new / warm if warm > 0 and self.new else 0.0
         eta = (self.total - self.done) / rate if rate > 0 else float("nan")
         eta_s = f"eta {eta:5.0f} s" if math.isfinite(eta) else "eta    ? s"
+        left = len(set(self.groups.values()) - self.seen)
+        if left and self.done < self.total:
+            eta_s += f" + {left} compile{'s' if left > 1 else ''}"
         line = f"sweep [{bar:<30}] {self.done}/{self.total}  {rate:6.2f} ep/s  {eta_s}  {note}"
         sys.stderr.write(("\r" + line) if self.tty else line + "\n")
         sys.stderr.flush()
+        self.open = self.tty
 
     def close(self) -> None:
         if self.enabled and self.tty:
             sys.stderr.write("\n")
+        self.open = False
 
 
 class _Stop(Exception):
@@ -227,7 +263,8 @@ def run_sweep(
         tests and for budgeted runs); rows beyond it in the last chunk are discarded.
       on_row: called after each row is written (an exception from it stops the sweep; the
         rows written so far stay).
-      progress: show a progress bar on stderr.
+      progress: show a progress bar on stderr, and a line before and after each compile
+        (the rate and the ETA count the warm chunks only).
       plots: write the report's PNGs and summary (process 0; PNGs need matplotlib).
       merge_timeout_s: how long process 0 waits for the others' rows.
       lock_wait_s: how long to wait for another sweep or merge that holds the folder [s];
@@ -317,11 +354,14 @@ def _run_locked(
                 )
             )
 
-        bar = _Progress(len(mine), len(mine) - len(todo), progress)
+        bar = _Progress(
+            len(mine), len(mine) - len(todo), progress, {c.key(): c.static() for c in todo}
+        )
         written = {"n": 0}
         new = []
 
         def on_chunk(rows):
+            k = 0
             try:
                 for r in rows:
                     if limit is not None and written["n"] >= limit:
@@ -329,11 +369,13 @@ def _run_locked(
                     jf.write([dumps(r)])
                     new.append(r)
                     written["n"] += 1
-                    bar.update(1, f"N={r['samples']} T={r['horizon']}")
+                    k += 1
                     if on_row is not None:
                         on_row(r)
             finally:
                 jf.sync()
+                if k:  # the chunk's rows came together: one step of the bar
+                    bar.update(k, f"N={rows[0]['samples']} T={rows[0]['horizon']}", rows[0]["key"])
             if limit is not None and written["n"] >= limit:
                 raise _Stop
 
@@ -343,7 +385,12 @@ def _run_locked(
                 raise _Stop
             if todo:
                 run_configs(
-                    todo, chunk=chunk, devices=devices, on_chunk=on_chunk, group_sizes=group_sizes
+                    todo,
+                    chunk=chunk,
+                    devices=devices,
+                    on_chunk=on_chunk,
+                    group_sizes=group_sizes,
+                    on_compile=bar.compiling,
                 )
             status = "complete"
         except _Stop:
