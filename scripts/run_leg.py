@@ -1,6 +1,8 @@
 """Run the whole-body MPPI leg controller: a thin wrapper of ``mppi_jax.cli.main``.
 
 Usage: ``python scripts/run_leg.py [run] [--task reach] [--duration 3] [--out out/] [--video]``.
+Without arguments it runs the main job, ``run`` with its defaults (where ``mppi-leg`` alone
+prints the help).
 """
 
 import os
@@ -14,4 +16,4 @@ if "--video" in sys.argv and not os.environ.get("DISPLAY"):
 from mppi_jax.cli import main  # noqa: E402
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(main(sys.argv[1:] or ["run"]))

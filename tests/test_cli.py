@@ -1,19 +1,24 @@
 """The command line (mppi_jax.cli): `mppi-leg run`, its files and its exit codes.
 
 In-process runs reuse the cached controller of the other tests (`robots.build("planar_leg",
-"reach")`, N=100: compiled once per session) with episodes of 0.05 to 0.2 s. The one
+"reach")`, N=100: compiled once per session) with episodes of 0.05 to 0.2 s; so do the
+replays (`run --config`), whose explicit N, T and governor are that controller's. The one
 subprocess test (Ctrl-C) compiles the controller again (about 10 s on 2 cores).
 """
 
+import hashlib
 import importlib
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
 import time
+from importlib import metadata
 from pathlib import Path
 
+import jax
 import mujoco
 import numpy as np
 import pytest
@@ -21,6 +26,8 @@ import pytest
 import mppi_jax
 from mppi_jax import cli, robots, sim
 from mppi_jax.cli import output
+from mppi_jax.robots.planar_leg import defaults
+from mppi_jax.robots.planar_leg.governor import GOVERNOR_PARAMS
 
 ROOT = Path(mppi_jax.__file__).resolve().parents[1]
 RUN_MODULE = importlib.import_module("mppi_jax.cli.run")
@@ -64,9 +71,30 @@ def test_cli_run(setup, tmp_path, capsys):
     assert rec["task"] == "reach" and rec["samples"] == 100
     stance = setup[1].stance(setup[0])
     np.testing.assert_allclose(rec["task_params"]["goal"], np.asarray(stance) + [0.03, -0.03])
-    # The run's full effective configuration: every weight and setting, the gains.
+    # The run's full effective configuration: every weight and setting, the gains, ...
     assert rec["weights"]["zmp"] == 2000.0 and rec["weights"]["goal"] == 1e4
     assert rec["settings"]["max_speed_x"] == "inf" and rec["kp"] == [30.0, 30.0, 15.0]
+    assert set(rec["weights"]) == set(defaults.WEIGHTS)
+    assert set(rec["settings"]) == set(defaults.SETTINGS)
+    assert rec["governor"] == "on" and rec["governor_params"] == {
+        "com_margin": 0.02,
+        "ref_speed": "inf",
+    }
+    assert rec["sigma"] == [0.05, 0.05, 0.05] and rec["sigma_scale"] == 1.0
+    assert (rec["temperature"], rec["weighting"], rec["zmp"]) == (0.5, "trajectory", "smooth")
+    assert (rec["seed"], rec["plant"], rec["duration"], rec["horizon"]) == (0, "mujoco", 0.2, 5)
+    # ... the model's path and hash, the versions and the commit.
+    xml = mppi_jax.model_path("planar_leg")
+    assert rec["model_path"] == str(xml)
+    assert rec["model_sha256"] == hashlib.sha256(xml.read_bytes()).hexdigest()
+    v = rec["versions"]
+    assert v["jax"] == jax.__version__ and v["mujoco"] == mujoco.__version__
+    assert v["mppi_jax"] == mppi_jax.__version__ and v["mujoco_mjx"] and v["jaxlib"]
+    assert rec["git"] is None or re.fullmatch("[0-9a-f]{40}", rec["git"]["commit"])
+    assert rec["replayed_from"] is None
+    # The compile is announced on stderr, then its time.
+    assert "mppi-leg: compiling N=100, T=5 (first call) ..." in err
+    assert re.search(r"mppi-leg: compiled in \d+\.\d s", err)
     assert rec["interrupted"] is False and rec["ticks"] == rec["ticks_planned"] == 40
     for k in ("success", "final_error", "contact_kept", "zmp_margin", "median_compute_ms"):
         assert k in rec["summary"]
@@ -412,3 +440,155 @@ def test_mjx_interrupted(tmp_path, capsys, monkeypatch):
     rc, _, err = _cli(["run", "--plant", "mjx", "--out", str(tmp_path)], capsys)
     assert rc == 130 and "the MJX plant runs the episode as one program" in err
     assert list(tmp_path.iterdir()) == []
+
+
+def _record(path: Path) -> dict:
+    return json.loads(path.read_text())
+
+
+CONFIG_FIELDS = (
+    "model",
+    "model_sha256",
+    "task",
+    "task_params",
+    "plant",
+    "duration",
+    "samples",
+    "horizon",
+    "sigma",
+    "sigma_scale",
+    "temperature",
+    "weighting",
+    "zmp",
+    "governor",
+    "governor_params",
+    "weights",
+    "settings",
+    "kp",
+    "kd",
+    "seed",
+)
+
+
+def test_replay_gives_the_same_numbers(setup, tmp_path, capsys):
+    """A 0.2 s run with changed values, replayed from its JSON: identical q and tau."""
+    first = tmp_path / "first"
+    args = ["--sigma", "0.8", "--temperature", "0.4", "--weight", "zmp=2000"]
+    args += ["--setting", "max_speed=0.1", "--setting", "ref_speed=0.5", "--kp", "25,30,15"]
+    rc, _, err = _cli(
+        ["run", "--duration", "0.2", "--seed", "3", "--out", str(first), *args], capsys
+    )
+    assert rc == 0, err
+    js = first / "planar_leg_reach.json"
+    rec = _record(js)
+    assert rec["sigma"] == [0.04, 0.04, 0.04] and rec["sigma_scale"] == 0.8
+    assert rec["settings"]["max_speed"] == 0.1 and rec["governor_params"]["ref_speed"] == 0.5
+    assert rec["kp"] == [25.0, 30.0, 15.0] and rec["temperature"] == 0.4 and rec["seed"] == 3
+
+    # The recorded N, T and governor are the cached controller's (no second compile).
+    assert robots.build("planar_leg", "reach", horizon=5, governor=True).controller is setup[2]
+    again = tmp_path / "again"
+    rc, _, err = _cli(["run", "--config", str(js), "--out", str(again)], capsys)
+    assert rc == 0, err
+    assert "is not the recorded run's" not in err and "other versions" not in err
+    a, b = np.load(first / "planar_leg_reach.npz"), np.load(again / "planar_leg_reach.npz")
+    for name in ("q", "tau", "qd", "tau_star", "reference"):
+        np.testing.assert_array_equal(a[name], b[name], err_msg=name)
+    rec2 = _record(again / "planar_leg_reach.json")
+    assert {k: rec2[k] for k in CONFIG_FIELDS} == {k: rec[k] for k in CONFIG_FIELDS}
+    assert (
+        rec2["replayed_from"] == str(js) and rec2["summary"]["final_x"] == rec["summary"]["final_x"]
+    )
+
+    # The options given override the recorded values; the rest stay the recorded ones.
+    over = tmp_path / "over"
+    argv = ["run", "--config", str(js), "--seed", "4", "--duration", "0.05", "--weight", "goal=2e4"]
+    rc, _, err = _cli([*argv, "--out", str(over)], capsys)
+    assert rc == 0, err
+    rec3 = _record(over / "planar_leg_reach.json")
+    assert rec3["seed"] == 4 and rec3["duration"] == 0.05 and rec3["ticks"] == 10
+    assert rec3["weights"] == {**rec["weights"], "goal": 20000.0}
+    for k in ("sigma", "temperature", "settings", "governor_params", "kp", "task_params"):
+        assert rec3[k] == rec[k], k
+
+
+def test_replay_warns_of_a_changed_model(setup, tmp_path, capsys):
+    rc, _, _ = _cli(["run", "--duration", "0.05", "--out", str(tmp_path)], capsys)
+    assert rc == 0
+    js = tmp_path / "planar_leg_reach.json"
+    rec = _record(js)
+    rec["model_sha256"] = "0" * 64
+    rec["versions"]["mujoco"] = "0.0.1"
+    js.write_text(json.dumps(rec))
+    rc, _, err = _cli(["run", "--config", str(js), "--out", str(tmp_path / "b")], capsys)
+    assert rc == 0
+    assert f"mppi-leg: warning: replaying {js}: the model 'planar_leg' is not the recorded" in err
+    assert "its XML's sha256 was 000000000000..." in err and "the numbers may differ" in err
+    assert f"other versions than the recorded run's: mujoco 0.0.1 -> {mujoco.__version__}" in err
+
+
+@pytest.mark.parametrize(
+    "content, needle",
+    [
+        (None, "--config {}: no such file"),
+        ("[1, 2]", "expected a run's JSON object"),
+        ("{", "not valid JSON: Expecting property name"),
+        ('{"task": "reach"}', "no 'model': not a run's JSON"),
+        ('{"model": "m", "task": "reach"}', "model='m' is not a shipped model"),
+        ('{"model": "planar_leg", "task": "reach", "seed": 1.5}', "seed=1.5 must be an integer"),
+        ('{"model": "planar_leg", "task": "reach", "sigma": 0.05}', "sigma=0.05 must be a list"),
+        ('{"model": "planar_leg", "task": "reach", "plant": "x"}', "plant='x' is not one of"),
+    ],
+)
+def test_bad_config_refused_before_compiling(content, needle, tmp_path, capsys, no_build):
+    path = tmp_path / "run.json"
+    if content is not None:
+        path.write_text(content)
+    rc, _, err = _cli(["run", "--config", str(path), "--out", str(tmp_path / "o")], capsys)
+    assert rc == 2 and needle.format(path) in err and "Traceback" not in err
+
+
+@pytest.mark.parametrize("model", ["planar_leg", "planar_leg_free"])
+def test_weights_lists_every_name_with_the_models_default(model, capsys):
+    rc, out, err = _cli(["weights", "--model", model], capsys)
+    assert rc == 0, err
+    robot = robots.build(model).robot
+    lines = {
+        line.split()[0]: line.split()[1:] for line in out.splitlines() if line.startswith("  ")
+    }
+    expected = {
+        **defaults.default_weights(robot),
+        **defaults.default_settings(robot),
+        **GOVERNOR_PARAMS,
+    }
+    docs = {**defaults.WEIGHT_DOCS, **defaults.SETTING_DOCS}
+    for name, value in expected.items():
+        default, used, *doc = lines[name]
+        assert float(default) == value, name
+        assert used == (
+            "no" if model == "planar_leg" and name in defaults.FREE_PITCH_ONLY else "yes"
+        )
+        if name in docs:
+            assert " ".join(doc) == docs[name]
+    free = model == "planar_leg_free"
+    assert lines["capture"][0] == ("5000" if free else "1000")
+    assert lines["max_speed_x"][0] == ("0.025" if free else "inf")
+    assert "sigma 0.015 0.05 0.05" in out if free else "sigma 0.05 0.05 0.05" in out
+    assert f"T={6 if free else 5}" in out and f"governor {'off' if free else 'on'}" in out
+    # The tracking task has no governor.
+    rc, out, _ = _cli(["weights", "--model", model, "--task", "track"], capsys)
+    assert rc == 0 and "capture" in out and "governor" not in out and "com_margin" not in out
+
+
+def test_bare_command_prints_help_and_version(capsys):
+    rc, out, _ = _cli([], capsys)
+    assert rc == 0 and out.startswith("usage: mppi-leg") and "weights" in out and "sweep" in out
+    rc, out, _ = _cli(["--version"], capsys)
+    assert rc == 0
+    lines = out.splitlines()
+    assert lines[0] == f"mppi_jax {mppi_jax.__version__}"
+    for dist in ("jax", "jaxlib", "mujoco", "mujoco-mjx"):
+        assert f"{dist} {metadata.version(dist)}" in lines, dist
+    # The help says what --sigma means.
+    rc, out, _ = _cli(["run", "--help"], capsys)
+    assert rc == 0 and "scale of the model's per-joint default noise" in " ".join(out.split())

@@ -4,19 +4,27 @@ Example::
 
     mppi-leg run --model planar_leg --task reach --duration 3 --out out/
     python scripts/run_leg.py run --task unreachable-up --plant mjx
-    mppi-leg sweep --samples 32 64 --sigma 0.03 0.05 --seeds 0 1 --duration 1 --out out/sweep
+    mppi-leg run --config out/planar_leg_reach.json --seed 1   # a run replayed, one change
+    mppi-leg sweep --samples 32 64 --sigma 0.6 1 --seeds 0 1 --duration 1 --out out/sweep
+    mppi-leg weights --model planar_leg_free
 
-(``sweep``: see :mod:`mppi_jax.sweep`.)
+(``sweep``: see :mod:`mppi_jax.sweep`; ``weights``: every cost weight, cost setting and
+governor parameter with its default for a model; ``mppi-leg`` alone prints the help,
+``mppi-leg --version`` the versions.)
 
 ``run`` writes ``DIR/<stem>.npz`` (the :class:`mppi_jax.sim.EpisodeLog` arrays),
-``DIR/<stem>.json`` (the run's settings and :func:`mppi_jax.sim.summarize`), then
+``DIR/<stem>.json`` (the run's full effective configuration, the model's path and hash, the
+versions and the git commit, and :func:`mppi_jax.sim.summarize`), then
 ``DIR/<stem>.png`` (base path, ZMP, torques) and, with ``--video``, ``DIR/<stem>.mp4``. The
 stem is ``<model>_<task>`` with ``--overwrite``, otherwise the first of ``<model>_<task>``,
 ``<model>_<task>-2``, ``-3``, ... that no file in ``DIR`` uses. ``DIR`` is checked (created,
 a folder, writable) before anything compiles; every file is written to a temporary file
 beside it and moved into place (:mod:`.output`). A Ctrl-C during a MuJoCo-plant episode
 writes the ticks done (the JSON says ``"interrupted": true`` and the number of ticks); the
-MJX plant runs the episode as one program, and a Ctrl-C there loses it.
+MJX plant runs the episode as one program, and a Ctrl-C there loses it. ``--config FILE``
+replays a run's JSON (:mod:`.replay`): its recorded values, each overridden by the options
+given, and a warning where the model's XML or the versions differ from the recorded run's.
+The compile (the first call) is announced on stderr, then its time.
 
 Exit codes (:func:`main`):
 
@@ -31,8 +39,8 @@ Exit codes (:func:`main`):
 - 1: a bug: any other exception, with its traceback.
 
 Nothing outside this package imports it: it is the top layer (``options``: argument types
-and shared options; ``output``: the output folder and its files; ``run``,
-``sweep_command``: the two commands).
+and shared options; ``output``: the output folder and its files; ``run``, ``replay``,
+``sweep_command``, ``weights``: the commands).
 """
 
 from __future__ import annotations
@@ -41,7 +49,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from mppi_jax import runtime
+from mppi_jax import provenance, runtime
 from mppi_jax.cli.options import (
     EXIT_CODES,
     OPTIONAL_MODULES,
@@ -51,10 +59,36 @@ from mppi_jax.cli.options import (
     finite_float,
     positive,
 )
+from mppi_jax.cli.replay import REPLAYED
 
-__all__ = ["main", "build_parser", "Unavailable", "EXIT_CODES", "USER_ERRORS"]
+__all__ = ["main", "build_parser", "version_text", "Unavailable", "EXIT_CODES", "USER_ERRORS"]
 
 PLANTS = ("mujoco", "mjx")
+
+
+def version_text() -> str:
+    """What ``mppi-leg --version`` prints: mppi_jax's version, its stack's, the git commit."""
+    v = provenance.package_versions()
+    lines = [f"mppi_jax {v['mppi_jax']}"]
+    for key, dist in (("jax", "jax"), ("jaxlib", "jaxlib"), ("mujoco", "mujoco")):
+        lines.append(f"{dist} {v[key] or 'not installed'}")
+    lines.append(f"mujoco-mjx {v['mujoco_mjx'] or 'not installed'}")
+    lines.append(f"python {v['python']}")
+    git = provenance.git_commit()
+    if git is not None:
+        lines.append(f"git {git['commit']}" + (" (uncommitted changes)" if git["dirty"] else ""))
+    return "\n".join(lines)
+
+
+class _Version(argparse.Action):
+    """``--version``: prints :func:`version_text` as it is (argparse's own reflows it)."""
+
+    def __init__(self, option_strings, dest=argparse.SUPPRESS, help=None):
+        super().__init__(option_strings, dest, default=argparse.SUPPRESS, nargs=0, help=help)
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        print(version_text())
+        parser.exit()
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -65,6 +99,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="mppi-leg",
         description="Whole-body MPPI control of a planar leg on a MuJoCo / MJX plant.",
+    )
+    p.add_argument(
+        "--version", action=_Version, help="print the versions of mppi_jax and its stack"
     )
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
     r = sub.add_parser(
@@ -127,8 +164,40 @@ def build_parser() -> argparse.ArgumentParser:
         "free-pitch leg), on or off [auto]",
     )
     r.add_argument("--progress", action="store_true", help="print progress (mujoco plant)")
+    r.add_argument(
+        "--config",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="replay a run: the settings of its JSON (DIR/<stem>.json), each overridden by "
+        "the options given here; a warning if the model's XML or the versions differ",
+    )
+    # The options a run's JSON gives default to None, "not given": `run` resolves them from
+    # the --config file, then from these defaults (cli.replay.apply_record).
+    r.set_defaults(
+        replay_defaults={d: r.get_default(d) for d in REPLAYED}, **dict.fromkeys(REPLAYED)
+    )
     _add_sweep_parser(sub, MODELS, tuple(SCENARIOS))
+    _add_weights_parser(sub, MODELS)
     return p
+
+
+def _add_weights_parser(sub, models) -> None:
+    w = sub.add_parser(
+        "weights",
+        help="list every cost weight, cost setting and governor parameter with its default",
+        description="Every cost weight (--weight NAME=V), cost setting and governor "
+        "parameter (--setting NAME=V) of a model's task, with its default for that model "
+        "and what it does; and the controller's defaults.",
+    )
+    w.add_argument("--model", choices=sorted(models), default="planar_leg")
+    w.add_argument(
+        "--task",
+        choices=("goal", "track"),
+        default="goal",
+        help="the kind of task: goal (reach, hold, unreachable-*, custom; with the governor's "
+        "parameters) or track (track-*) [goal]",
+    )
 
 
 def _add_sweep_parser(sub, models, tasks) -> None:
@@ -203,18 +272,21 @@ def main(argv=None) -> int:
     """Entry point of ``mppi-leg``: parses ``argv``, runs the command, maps its errors.
 
     Args:
-      argv: arguments without the program name (default ``sys.argv[1:]``). Without a
-        command (none, or options first) the command is ``run``.
+      argv: arguments without the program name (default ``sys.argv[1:]``). None at all:
+        the help is printed (exit 0). Options first (no command): the command is ``run``.
 
     Returns:
       The exit code: 0, 2, 3 or 130 (the module docstring). Bad arguments found by argparse
-      exit via ``SystemExit(2)`` (``--help``: ``SystemExit(0)``), with argparse's message
-      naming the offending value; any exception other than those mapped propagates (exit
-      1 with its traceback).
+      exit via ``SystemExit(2)`` (``--help`` and ``--version``: ``SystemExit(0)``), with
+      argparse's message naming the offending value; any exception other than those mapped
+      propagates (exit 1 with its traceback).
     """
     parser = build_parser()
     argv = list(sys.argv[1:] if argv is None else argv)
-    if not argv or argv[0].startswith("-") and argv[0] not in ("-h", "--help"):
+    if not argv:
+        parser.print_help()
+        return EXIT_CODES["ok"]
+    if argv[0].startswith("-") and argv[0] not in ("-h", "--help", "--version"):
         argv = ["run", *argv]  # `run` is the default command
     args = parser.parse_args(argv)
     try:
@@ -247,7 +319,7 @@ def _message(e: Exception) -> str:
 
 
 def _command(args, parser) -> int:
-    if not args.no_cpu_tuning:
+    if not getattr(args, "no_cpu_tuning", False):
         runtime.tune_cpu()  # before JAX starts its backend: XLA reads its flags once
     if args.command == "run":
         from mppi_jax.cli.run import run
@@ -257,5 +329,9 @@ def _command(args, parser) -> int:
         from mppi_jax.cli.sweep_command import sweep
 
         return sweep(args, parser)
+    if args.command == "weights":
+        from mppi_jax.cli.weights import weights
+
+        return weights(args)
     parser.error(f"unknown command {args.command!r}")  # pragma: no cover
     return 2  # pragma: no cover

@@ -94,7 +94,9 @@ def add_shared(p, models, many: bool) -> None:
         "--sigma",
         type=positive(float),
         default=one(None),
-        help="noise std as a fraction of every torque limit (default: the model's per-joint noise)",
+        help="noise as a scale of the model's per-joint default noise: 1 is the defaults "
+        "(0.05 of each torque limit; 0.015 on the free-pitch leg's hip), 0.5 half of them on "
+        "every joint [1]",
         **n,
     )
     p.add_argument(

@@ -1,10 +1,19 @@
 """``mppi-leg run``: one closed-loop episode, its summary, plot, log and (optionally) video.
 
-In order: the arguments, the output folder and the stem of the files (:mod:`.output`), the
-video's and the plot's requirements, the controller (its memory estimate:
-:func:`mppi_jax.memory.check_memory`), the duration and start; then the compile and the
-episode; then the files: the log (``.npz``) and the summary (``.json``) together, then the
-plot (``.png``), then the video (``.mp4``), each written whole.
+In order: the arguments (with ``--config``, a run's JSON fills those not given:
+:mod:`.replay`), the output folder and the stem of the files (:mod:`.output`), the video's
+and the plot's requirements, the controller (its memory estimate:
+:func:`mppi_jax.memory.check_memory`), the duration and start; then the compile (announced
+on stderr, then its time) and the episode; then the files: the log (``.npz``) and the JSON
+record (the full effective configuration, provenance and summary) together, then the plot
+(``.png``), then the video (``.mp4``), each written whole.
+
+The record holds what a replay needs to give the same numbers: the model, its path and the
+SHA-256 of its XML, the task and its parameters, the duration, the plant, N, T, the
+per-joint sigma (and the scale given), the temperature, the weighting, the ZMP variant, the
+governor on or off and its parameters, every cost weight and setting, the gains, the seed,
+the package versions and the git commit. Floats are written as the shortest decimal that
+gives back the same value in the robot's float type.
 """
 
 from __future__ import annotations
@@ -16,6 +25,7 @@ import sys
 import jax
 import numpy as np
 
+from mppi_jax import provenance
 from mppi_jax.cli.options import EXIT_CODES, Unavailable
 from mppi_jax.cli.output import (
     free_stem,
@@ -25,7 +35,7 @@ from mppi_jax.cli.output import (
     write_files,
 )
 
-__all__ = ["run", "table", "jsonable"]
+__all__ = ["run", "table", "jsonable", "plain"]
 
 
 def fmt(v, scale=1.0, unit="", digits=2):
@@ -86,9 +96,21 @@ def jsonable(x):
     return x
 
 
+def plain(x):
+    """An array or scalar as Python floats, each the shortest decimal of its own float type.
+
+    ``np.float32(0.6)`` becomes ``0.6`` (not ``0.6000000238418579``), and reads back as the
+    same float32: a replayed run gets the same parameters bit for bit.
+    """
+    a = np.asarray(x)
+    if a.ndim:
+        return [plain(v) for v in a]
+    return float(str(a[()])) if np.issubdtype(a.dtype, np.floating) else a.item()
+
+
 def split_named(pairs, parser, flag: str) -> dict:
     out = {}
-    for name, vals in pairs:
+    for name, vals in pairs or ():
         if len(vals) != 1:
             parser.error(f"{flag} {name}: one value for a run, got {vals}")
         out[name] = vals[0]
@@ -122,19 +144,25 @@ def run(args, parser) -> int:
     Raises:
       ValueError, NotADirectoryError, PermissionError: a bad argument or output folder,
         before anything compiles (``main`` turns them into exit 2).
+      FileNotFoundError, ValueError: a ``--config`` file that is missing or not a run's
+        JSON (:func:`mppi_jax.cli.replay.read_record`), before anything compiles.
       Unavailable: ``--video`` without OpenGL or imageio, before anything compiles.
     """
     from mppi_jax import robots, sim
+    from mppi_jax.cli.replay import apply_record, provenance_notes, read_record
     from mppi_jax.plant import make_plant_params
+    from mppi_jax.robot import model_path
     from mppi_jax.robots.planar_leg.governor import GOVERNOR_PARAMS
     from mppi_jax.sim.log import num_ticks
 
+    record = None if args.config is None else read_record(args.config)
+    replayed = apply_record(args, record)
     if args.task == "custom" and args.goal is None:
         parser.error("--task custom needs --goal X Z")
     if args.task != "custom" and args.goal is not None:
         parser.error(f"--goal is only used with --task custom (got --task {args.task})")
-    weights = split_named(args.weight, parser, "--weight")
-    settings = split_named(args.setting, parser, "--setting")
+    weights = {**replayed["weights"], **split_named(args.weight, parser, "--weight")}
+    settings = {**replayed["settings"], **split_named(args.setting, parser, "--setting")}
 
     out = prepare_folder(args.out, "--out")
     base = f"{args.model}_{args.task}"
@@ -144,6 +172,16 @@ def run(args, parser) -> int:
     plots = _have("matplotlib")
 
     governor = {"auto": None, "on": True, "off": False}[args.governor]
+    xml = model_path(args.model)
+    model_sha256 = provenance.file_sha256(xml)
+    versions, git = provenance.package_versions(), provenance.git_commit()
+    if record is not None:
+        for note in provenance_notes(record, model_sha256, versions, git):
+            print(
+                f"mppi-leg: warning: replaying {args.config}: {note}; the numbers may differ",
+                file=sys.stderr,
+                flush=True,
+            )
     setup = robots.build(  # check_memory: a tick that cannot fit is refused here
         args.model,
         args.task,
@@ -156,7 +194,10 @@ def run(args, parser) -> int:
     robot, fam, controller = setup
     scen = fam.scenario(args.task)
     duration = args.duration if args.duration is not None else scen.duration
-    task_kw = fam.scenario_params(args.task, fam.stance(robot), args.goal)
+    if replayed["task_params"] is not None:
+        task_kw = dict(replayed["task_params"])
+    else:
+        task_kw = fam.scenario_params(args.task, fam.stance(robot), args.goal)
     gov = {k: settings.pop(k) for k in list(settings) if k in GOVERNOR_PARAMS}
     if weights:
         task_kw["weights"] = weights
@@ -164,7 +205,12 @@ def run(args, parser) -> int:
         task_kw["settings"] = settings
     if gov and scen.kind == "goal":
         task_kw["governor"] = gov
-    params = controller.make_params(sigma=args.sigma, temperature=args.temperature, **task_kw)
+    if replayed["sigma"] is not None:  # the recorded run's per-joint noise
+        sigma, scale = replayed["sigma"], replayed["sigma_scale"]
+    else:  # --sigma: a scale of the model's per-joint defaults
+        scale = 1.0 if args.sigma is None else args.sigma
+        sigma = np.asarray(fam.default_sigma(robot), float) * scale
+    params = controller.make_params(sigma=sigma, temperature=args.temperature, **task_kw)
     plant = make_plant_params(robot, args.kp, args.kd)
     dt = float(controller.config.dt)
     n = num_ticks(dt, duration)  # at least one tick
@@ -189,14 +235,32 @@ def run(args, parser) -> int:
             flush=True,
         )
     key = jax.random.key(args.seed)
+    what = "" if args.plant == "mujoco" else f"the {duration:g} s MJX episode, "
+    shape = f"N={args.samples}, T={controller.config.horizon}"
+
+    def on_compile(seconds):
+        if seconds is None:
+            text = f"compiling {what}{shape} (first call) ..."
+        else:
+            text = f"compiled in {seconds:.1f} s"
+        print(f"mppi-leg: {text}", file=sys.stderr, flush=True)
+
     interrupted = False
     try:
         if args.plant == "mujoco":
             log = sim.run_mujoco(
-                controller, params, plant, duration=duration, key=key, progress=args.progress
+                controller,
+                params,
+                plant,
+                duration=duration,
+                key=key,
+                progress=args.progress,
+                on_compile=on_compile,
             )
         else:
-            log = sim.run_mjx(controller, params, plant, duration=duration, key=key)
+            log = sim.run_mjx(
+                controller, params, plant, duration=duration, key=key, on_compile=on_compile
+            )
     except sim.EpisodeInterrupted as e:
         if e.log is None:
             print("mppi-leg: interrupted before the first tick: nothing written", file=sys.stderr)
@@ -222,8 +286,11 @@ def run(args, parser) -> int:
     if interrupted:
         summary["success"] = False  # the task's criteria are over the whole episode
 
+    gov_on = scen.kind == "goal" and (fam.default_governor(robot) if governor is None else governor)
     record = {
         "model": args.model,
+        "model_path": str(xml),
+        "model_sha256": model_sha256,
         "task": args.task,
         "task_params": {
             k: np.asarray(v).tolist()
@@ -238,14 +305,25 @@ def run(args, parser) -> int:
         "ticks_planned": n,
         "samples": args.samples,
         "horizon": controller.config.horizon,
-        "sigma": [float(f"{v:.6g}") for v in np.asarray(params.sigma)],
-        "temperature": float(f"{float(params.temperature):.6g}"),
-        "weights": {k: float(v) for k, v in params.task.weights.items()},
-        "settings": {k: float(v) for k, v in params.task.cost._asdict().items()},
-        "kp": plant.kp.tolist(),
-        "kd": plant.kd.tolist(),
+        "sigma": plain(params.sigma),
+        "sigma_scale": scale,
+        "temperature": plain(params.temperature),
+        "weighting": args.weighting,
+        "zmp": args.zmp,
+        "governor": "on" if gov_on else "off",
+        "governor_params": (
+            {k: plain(v) for k, v in params.task.governor._asdict().items()}
+            if scen.kind == "goal"
+            else None
+        ),
+        "weights": {k: plain(v) for k, v in params.task.weights.items()},
+        "settings": {k: plain(v) for k, v in params.task.cost._asdict().items()},
+        "kp": plain(plant.kp),
+        "kd": plain(plant.kd),
         "seed": args.seed,
-        "governor": args.governor,
+        "versions": versions,
+        "git": git,
+        "replayed_from": None if args.config is None else str(args.config),
         "summary": summary,
     }
     text = json.dumps(jsonable(record), indent=2, allow_nan=False) + "\n"
