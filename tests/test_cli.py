@@ -165,7 +165,7 @@ def test_unwritable_out_refused(tmp_path, capsys, monkeypatch, no_build):
         real_open = Path.open
 
         def open_(self, *a, **k):
-            if self.name.startswith(".mppi-leg-probe"):
+            if self.name.startswith(".write-test"):
                 raise PermissionError(13, "Permission denied", str(self))
             return real_open(self, *a, **k)
 

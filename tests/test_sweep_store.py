@@ -21,9 +21,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mppi_jax import cli, sweep
+from mppi_jax import cli, files, sweep
 from mppi_jax.cli import sweep_command
-from mppi_jax.sweep import files, store
+from mppi_jax.sweep import store
 from mppi_jax.sweep.columns import config_row
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -235,7 +235,7 @@ def test_old_meta_and_killed_runs_are_recorded(tmp_path, configs):
 HOLD = """
     import sys, time
     from pathlib import Path
-    from mppi_jax.sweep import files
+    from mppi_jax import files
     with files.lock(Path(sys.argv[1]), what="a test sweep"):
         print("locked", flush=True)
         time.sleep(float(sys.argv[2]))
@@ -295,7 +295,7 @@ def test_processes_of_one_sweep_share_the_lock(tmp_path):
 APPEND = """
     import contextlib, json, sys, time
     from pathlib import Path
-    from mppi_jax.sweep import files
+    from mppi_jax import files
     rows = json.loads(Path(sys.argv[1]).read_text())
     out, locked = Path(sys.argv[2]), sys.argv[3] == "1"
     hold = files.lock(out, what="an appending sweep") if locked else contextlib.nullcontext()
@@ -528,8 +528,8 @@ def test_cli_bad_out_and_busy_out_raise_named_errors(tmp_path, configs):
     a_file = tmp_path / "a_file"
     a_file.write_text("")
     for out, kind, needle in [
-        (a_file, NotADirectoryError, f"{a_file} exists and is not a folder"),
-        (a_file / "sub", NotADirectoryError, "a path above it is a file"),
+        (a_file, NotADirectoryError, f"{a_file}: not a folder"),
+        (a_file / "sub", NotADirectoryError, "cannot make the folder: .* is a file"),
     ]:
         with pytest.raises(kind, match=needle):
             sweep_command.sweep(*_args("--out", out))
@@ -552,7 +552,7 @@ def test_cli_unwritable_out(tmp_path):
         ro = Path("/sys/kernel")
     else:  # pragma: no cover
         pytest.skip("no folder this user cannot write")
-    with pytest.raises(PermissionError, match=f"{ro} is not writable"):
+    with pytest.raises(PermissionError, match=f"{ro}: cannot write there"):
         sweep_command.sweep(*_args("--samples", "16", "--out", ro))
 
 

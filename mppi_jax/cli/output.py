@@ -16,6 +16,8 @@ import secrets
 from collections.abc import Callable, Iterable
 from pathlib import Path
 
+from mppi_jax.files import check_folder
+
 __all__ = ["prepare_folder", "free_stem", "stem_taken", "remove_files", "write_files"]
 
 
@@ -33,28 +35,7 @@ def prepare_folder(path, flag: str = "--out") -> Path:
       NotADirectoryError: if it, or a folder above it, is a file.
       PermissionError: if it cannot be created or written to.
     """
-    path = Path(path)
-    if path.exists() and not path.is_dir():
-        raise NotADirectoryError(f"{flag} {path}: not a folder (a file of that name exists).")
-    try:
-        path.mkdir(parents=True, exist_ok=True)
-    except (FileExistsError, NotADirectoryError):
-        above = next((a for a in path.parents if a.exists() and not a.is_dir()), None)
-        raise NotADirectoryError(
-            f"{flag} {path}: cannot make the folder: {above or 'a folder above it'} is a file."
-        ) from None
-    except PermissionError as e:
-        raise PermissionError(
-            f"{flag} {path}: cannot make the folder ({e.strerror}: {e.filename})."
-        ) from None
-    probe = path / f".mppi-leg-probe-{os.getpid()}-{secrets.token_hex(4)}"
-    try:
-        probe.open("x").close()
-    except OSError as e:
-        raise PermissionError(f"{flag} {path}: cannot write there ({e.strerror}).") from None
-    finally:
-        probe.unlink(missing_ok=True)
-    return path
+    return check_folder(path, label=f"{flag} {path}")
 
 
 def _taken(names: set[str], stem: str) -> bool:

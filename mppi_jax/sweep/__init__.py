@@ -27,6 +27,7 @@ Example::
     result = sweep.run_sweep(configs, "out/sweep", plots=True)
 """
 
+from mppi_jax.files import FolderLocked
 from mppi_jax.sim.mjx_plant import compile_count
 from mppi_jax.sweep.columns import COLUMNS, CONFIG_COLUMNS, METRIC_COLUMNS, RUN_COLUMNS
 from mppi_jax.sweep.config import (
@@ -37,7 +38,6 @@ from mppi_jax.sweep.config import (
     joint_sigma,
     task_kwargs,
 )
-from mppi_jax.sweep.files import FolderLocked
 from mppi_jax.sweep.report import cheapest, report
 from mppi_jax.sweep.run import metrics_from_log, run_configs
 from mppi_jax.sweep.session import run_sweep

@@ -13,8 +13,8 @@ from pathlib import Path
 
 import numpy as np
 
+from mppi_jax.files import atomic_open, write_atomic
 from mppi_jax.sweep.config import CONFIG_KEYS
-from mppi_jax.sweep.files import atomic_open, write_atomic
 
 __all__ = ["cheapest", "report"]
 
@@ -148,7 +148,7 @@ def report(rows: Sequence[dict], out) -> list[Path]:
     (N, T), and per task the cheapest setting whose episodes all met the task criteria:
     lowest N*T, then wall time). matplotlib (the ``plot`` extra) is imported here only;
     without it only ``summary.txt`` is written. Each file is replaced whole
-    (:func:`mppi_jax.sweep.files.atomic_open`): an interruption leaves the old one.
+    (:func:`mppi_jax.files.atomic_open`): an interruption leaves the old one.
 
     Returns:
       The paths written.

@@ -27,9 +27,7 @@ from pathlib import Path
 
 import jax
 
-from mppi_jax.sweep.columns import COLUMNS
-from mppi_jax.sweep.config import EpisodeConfig, check_unique
-from mppi_jax.sweep.files import (
+from mppi_jax.files import (
     LineAppender,
     check_folder,
     dumps,
@@ -37,6 +35,8 @@ from mppi_jax.sweep.files import (
     remove_stale_temporaries,
     write_atomic,
 )
+from mppi_jax.sweep.columns import COLUMNS
+from mppi_jax.sweep.config import EpisodeConfig, check_unique
 from mppi_jax.sweep.report import report
 from mppi_jax.sweep.run import run_configs
 from mppi_jax.sweep.store import (

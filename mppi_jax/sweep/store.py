@@ -17,9 +17,9 @@ Files of a folder ``DIR`` (what survives what):
   (:func:`mppi_jax.sweep.columns.row_problem`: a stub, a foreign or damaged line), appended
   once each with the file, the line and the reason; they are skipped with a warning, never
   fatal.
-- ``.sweep.lock``: :func:`mppi_jax.sweep.files.lock`. A sweep or a merge holds it
+- ``.sweep.lock``: :func:`mppi_jax.files.lock`. A sweep or a merge holds it
   exclusively while it works; another sweep or merge on the folder is refused at once
-  (:class:`mppi_jax.sweep.files.FolderLocked`, naming the holder's pid), or waits up to
+  (:class:`mppi_jax.files.FolderLocked`, naming the holder's pid), or waits up to
   ``lock_wait_s`` / ``wait_s`` seconds. The processes of one multi-process sweep share it
   (each holds its own ``.sweep-p<i>.lock`` exclusively).
 
@@ -47,9 +47,7 @@ from typing import NamedTuple
 
 import jax
 
-from mppi_jax.provenance import git_commit, package_versions
-from mppi_jax.sweep.columns import COLUMNS, row_problem
-from mppi_jax.sweep.files import (
+from mppi_jax.files import (
     LineAppender,
     atomic_open,
     check_folder,
@@ -57,6 +55,8 @@ from mppi_jax.sweep.files import (
     lock,
     remove_stale_temporaries,
 )
+from mppi_jax.provenance import git_commit, package_versions
+from mppi_jax.sweep.columns import COLUMNS, row_problem
 from mppi_jax.sweep.report import report
 
 __all__ = [

@@ -1,4 +1,4 @@
-"""Crash-safe files of a sweep folder: whole-file replacement, append-only lines, the lock.
+"""Crash-safe files: whole-file replacement, append-only lines, a folder's lock, its check.
 
 Three ways a sweep's files are written, chosen so that an interruption at any moment (a
 kill, Ctrl-C, a full disk) leaves every file either as it was or complete:
@@ -192,8 +192,13 @@ class LineAppender:
         self.close()
 
 
-def check_folder(out) -> Path:
+def check_folder(out, label: str | None = None) -> Path:
     """Makes the output folder ``out`` and checks that files can be created in it.
+
+    Args:
+      out: the folder.
+      label: how the messages name it (e.g. ``"--out out/run"``; default "the output folder
+        ``out``").
 
     Returns:
       ``out`` as a :class:`~pathlib.Path`.
@@ -203,22 +208,25 @@ def check_folder(out) -> Path:
       PermissionError: if it cannot be made or written to.
     """
     out = Path(out)
+    label = label or f"the output folder {out}"
     if out.exists() and not out.is_dir():
-        raise NotADirectoryError(f"the output folder {out} exists and is not a folder.")
+        raise NotADirectoryError(f"{label}: not a folder (a file of that name exists).")
     try:
         out.mkdir(parents=True, exist_ok=True)
     except (NotADirectoryError, FileExistsError):
+        above = next((a for a in out.parents if a.exists() and not a.is_dir()), None)
         raise NotADirectoryError(
-            f"the output folder {out} cannot be made: a path above it is a file."
+            f"{label}: cannot make the folder: {above or 'a folder above it'} is a file."
         ) from None
     except OSError as e:
-        raise PermissionError(f"the output folder {out} cannot be made: {e.strerror}.") from None
+        raise PermissionError(f"{label}: cannot make the folder ({e.strerror}).") from None
     probe = out / f".write-test.{os.getpid()}{_TMP_SUFFIX}"
     try:
-        probe.write_bytes(b"")
-        probe.unlink()
+        probe.open("x").close()
     except OSError as e:
-        raise PermissionError(f"the output folder {out} is not writable: {e.strerror}.") from None
+        raise PermissionError(f"{label}: cannot write there ({e.strerror}).") from None
+    finally:
+        probe.unlink(missing_ok=True)
     return out
 
 
