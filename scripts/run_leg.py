@@ -3,15 +3,9 @@
 Usage: ``python scripts/run_leg.py [run] [--task reach] [--duration 3] [--out out/] [--video]``.
 """
 
-import os
 import sys
 
-# Offscreen rendering needs MUJOCO_GL before mujoco is imported: default to EGL on a
-# headless machine when a video is asked for (set MUJOCO_GL yourself to override).
-if "--video" in sys.argv and not os.environ.get("DISPLAY"):
-    os.environ.setdefault("MUJOCO_GL", "egl")
-
-from mppi_jax.cli import main  # noqa: E402
+from mppi_jax.cli import main
 
 if __name__ == "__main__":
     sys.exit(main())

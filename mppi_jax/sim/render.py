@@ -1,4 +1,11 @@
-"""Pictures of an episode: a PNG of the tracked position, the ZMP and the torques; a video."""
+"""Pictures of an episode: a PNG of the tracked position, the ZMP and the torques; a video.
+
+The video draws each frame's markers (:mod:`mppi_jax.sim.scene`) from the log: the goal
+(when given), the reference, the sole, the plant's centre of pressure and its normal force.
+A log holds no rollouts, so the planned trace is drawn only by the viewer
+(:mod:`mppi_jax.sim.viewer`). On a machine without a display the OpenGL backend is chosen
+before the first context (:func:`mppi_jax.sim.gl.headless_gl`).
+"""
 
 from __future__ import annotations
 
@@ -10,6 +17,8 @@ import mujoco
 import numpy as np
 
 from mppi_jax.robot import Robot
+from mppi_jax.sim import scene
+from mppi_jax.sim.gl import headless_gl
 from mppi_jax.sim.log import EpisodeLog
 
 __all__ = ["plot_episode", "render_video", "check_video"]
@@ -107,9 +116,10 @@ def plot_episode(log: EpisodeLog, robot: Robot, path, target=None) -> Path:
 
 _GL_HELP = (
     "MuJoCo could not create an OpenGL context for offscreen rendering (MUJOCO_GL={gl!r}). "
-    "On a headless machine set MUJOCO_GL=egl (GPU/EGL; apt-get install libegl1) or "
-    "MUJOCO_GL=osmesa (software; apt-get install libosmesa6) in the environment before "
-    "Python starts (it must be set before mujoco is imported). Original error: {err}"
+    "Without a display, MUJOCO_GL=egl (GPU or Mesa EGL; apt-get install libegl1) or "
+    "MUJOCO_GL=osmesa (software; apt-get install libosmesa6) is chosen when one of them "
+    "works; install one, or set MUJOCO_GL in the environment before Python starts (it is "
+    "read when mujoco is imported). Original error: {err}"
 )
 
 
@@ -121,6 +131,7 @@ def check_video() -> None:
       ModuleNotFoundError: when ``imageio`` or ``imageio-ffmpeg`` is not installed (without
         them :func:`render_video` writes PNG frames instead of an mp4).
     """
+    headless_gl()
     m = mujoco.MjModel.from_xml_string("<mujoco/>")
     try:
         mujoco.Renderer(m, height=8, width=8).close()
@@ -138,8 +149,15 @@ def render_video(
     *,
     width: int = 640,
     height: int = 480,
+    target=None,
+    markers: bool = True,
 ) -> Path:
     """Renders the logged positions offscreen with ``mujoco.Renderer`` to an mp4.
+
+    Each frame shows the markers of its log row (:func:`mppi_jax.sim.scene.episode_markers`:
+    the goal if given, the reference, the sole, the CoP, the normal force; no planned trace,
+    which a log does not hold). Without a display and without ``MUJOCO_GL``, an offscreen
+    backend is chosen first (:func:`mppi_jax.sim.gl.headless_gl`).
 
     Writes an mp4 with imageio (needs ``imageio`` and ``imageio-ffmpeg``). Without imageio
     it writes PNG frames into the folder ``<path without suffix>_frames/`` instead, warns,
@@ -153,6 +171,9 @@ def render_video(
         plays back in real time at the resulting rate).
       width: frame width in pixels (at most the model's offscreen buffer width).
       height: frame height in pixels (at most the model's offscreen buffer height).
+      target: the task's goal (as :func:`plot_episode`'s), drawn on every frame; ``None``:
+        none (the log's reference is drawn all the same).
+      markers: draw the markers (False: the robot only).
 
     Returns:
       The mp4 path, or the frames folder.
@@ -165,6 +186,7 @@ def render_video(
     m = robot.mj_model
     width = min(width, int(m.vis.global_.offwidth))
     height = min(height, int(m.vis.global_.offheight))
+    headless_gl()
     try:
         renderer = mujoco.Renderer(m, height=height, width=width)
     except Exception as e:  # FatalError, AttributeError, ImportError, depending on MUJOCO_GL
@@ -186,6 +208,8 @@ def render_video(
             mujoco.mj_forward(m, d)
             cam.lookat[:] = [d.subtree_com[0][0], 0.0, 0.35]
             renderer.update_scene(d, camera=cam)
+            if markers:
+                scene.draw(renderer.scene, scene.episode_markers(robot, log, i, d, goal=target))
             frames.append(renderer.render().copy())
     finally:
         renderer.close()
