@@ -115,8 +115,17 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument(
         "--video",
         action="store_true",
-        help="also render an mp4 (needs OpenGL, e.g. MUJOCO_GL=egl, and the video extra: "
-        "imageio, imageio-ffmpeg; checked before the run)",
+        help="also render an mp4 with the goal, reference, CoP and force drawn (needs OpenGL: "
+        "without a display EGL or OSMesa is chosen; and the video extra: imageio, "
+        "imageio-ffmpeg; checked before the run)",
+    )
+    r.add_argument(
+        "--viewer",
+        action="store_true",
+        help="run in MuJoCo's viewer in real time (mujoco plant; needs a display): space "
+        "pauses, -/= halve/double the speed, double-click the red sphere and ctrl+right-drag "
+        "it to move the goal; closing the window ends the run (without --duration: runs until "
+        "then, at most 600 s)",
     )
     r.add_argument("--seed", type=int, default=0, help="PRNG seed of the controller [0]")
     r.add_argument(

@@ -116,6 +116,29 @@ def _check_video(sim) -> None:
         ) from None
 
 
+def _check_viewer(sim) -> None:
+    try:
+        sim.check_viewer()
+    except RuntimeError as e:
+        raise Unavailable(f"no viewer: {e}") from None
+
+
+def _moved_goal(target, params):
+    """The goal the viewer left in ``params``, and whether it moved from ``target``."""
+    from mppi_jax.sim.viewer import GOAL_TOL, goal_of
+
+    last = goal_of(params)
+    if target is None or last is None or np.allclose(last, target, rtol=0.0, atol=GOAL_TOL):
+        return target, False
+    print(
+        f"mppi-leg: the goal was moved in the viewer, last to ({last[0]:.3f}, {last[-1]:.3f}) "
+        "m: the summary and the plot are against it",
+        file=sys.stderr,
+        flush=True,
+    )
+    return last.tolist(), True
+
+
 def run(args, parser) -> int:
     """Runs the ``run`` command; the exit code (0, or 3 without a plot, or 130 interrupted).
 
@@ -133,6 +156,8 @@ def run(args, parser) -> int:
         parser.error("--task custom needs --goal X Z")
     if args.task != "custom" and args.goal is not None:
         parser.error(f"--goal is only used with --task custom (got --task {args.task})")
+    if args.viewer and args.plant != "mujoco":
+        parser.error("--viewer runs the mujoco plant only (not --plant mjx)")
     weights = split_named(args.weight, parser, "--weight")
     settings = split_named(args.setting, parser, "--setting")
 
@@ -141,6 +166,8 @@ def run(args, parser) -> int:
     stem = free_stem(out, base, args.overwrite)
     if args.video:
         _check_video(sim)
+    if args.viewer:
+        _check_viewer(sim)
     plots = _have("matplotlib")
 
     governor = {"auto": None, "on": True, "off": False}[args.governor]
@@ -156,6 +183,8 @@ def run(args, parser) -> int:
     robot, fam, controller = setup
     scen = fam.scenario(args.task)
     duration = args.duration if args.duration is not None else scen.duration
+    if args.viewer and args.duration is None:
+        duration = sim.viewer.VIEWER_DURATION  # until the window is closed
     task_kw = fam.scenario_params(args.task, fam.stance(robot), args.goal)
     gov = {k: settings.pop(k) for k in list(settings) if k in GOVERNOR_PARAMS}
     if weights:
@@ -189,9 +218,15 @@ def run(args, parser) -> int:
             flush=True,
         )
     key = jax.random.key(args.seed)
-    interrupted = False
+    interrupted = moved = False
     try:
-        if args.plant == "mujoco":
+        if args.viewer:
+            print(f"mppi-leg: viewer: {sim.viewer.HELP}", file=sys.stderr, flush=True)
+            log, params = sim.run_viewer(
+                controller, params, plant, duration=duration, key=key, progress=args.progress
+            )
+            target, moved = _moved_goal(target, params)
+        elif args.plant == "mujoco":
             log = sim.run_mujoco(
                 controller, params, plant, duration=duration, key=key, progress=args.progress
             )
@@ -248,6 +283,9 @@ def run(args, parser) -> int:
         "governor": args.governor,
         "summary": summary,
     }
+    if args.viewer:  # the summary is against the goal the viewer left
+        last = None if target is None else [float(v) for v in np.ravel(target)]
+        record["viewer"] = {"goal_moved": moved, "last_goal": last}
     text = json.dumps(jsonable(record), indent=2, allow_nan=False) + "\n"
 
     print(table(summary))
@@ -274,8 +312,9 @@ def run(args, parser) -> int:
     if interrupted:
         return EXIT_CODES["interrupted"]
     if args.video:
+        goal = None if moved else target  # a goal moved in the viewer is not in the log
         try:
-            write_files([(path["mp4"], lambda p: sim.render_video(log, robot, p))])
+            write_files([(path["mp4"], lambda p: sim.render_video(log, robot, p, target=goal))])
         except RuntimeError as e:
             raise Unavailable(f"no video: {e}") from None
         print(f"wrote {path['mp4']}")

@@ -13,7 +13,10 @@ Two plants run the same loop::
   episode one jitted ``lax.scan``, vmapped over episodes.
 
 Both write an :class:`EpisodeLog` (:mod:`.log`); :func:`summarize` (:mod:`.metrics`) is the
-one summary of it; :mod:`.render` draws it. A Ctrl-C during :func:`run_mujoco` raises
+one summary of it; :mod:`.render` draws it. :func:`run_viewer` (:mod:`.viewer`) runs the C
+plant's loop in MuJoCo's viewer, in real time with a goal to drag; :mod:`.scene` has the
+markers both it and the videos draw; :mod:`.gl` picks an offscreen OpenGL backend when
+there is no display. A Ctrl-C during :func:`run_mujoco` raises
 :class:`EpisodeInterrupted` with the log of the ticks done; the MJX plant's episode is one
 program, and a Ctrl-C there loses it.
 """
@@ -29,12 +32,14 @@ from mppi_jax.sim.mjx_plant import (
 )
 from mppi_jax.sim.mujoco_plant import run_mujoco
 from mppi_jax.sim.render import check_video, plot_episode, render_video
+from mppi_jax.sim.viewer import check_viewer, run_viewer
 
 __all__ = [
     "EpisodeInterrupted",
     "EpisodeLog",
     "Start",
     "check_video",
+    "check_viewer",
     "compile_count",
     "compiled_episode",
     "contact_metrics",
@@ -44,6 +49,7 @@ __all__ = [
     "run_mjx",
     "run_mjx_batch",
     "run_mujoco",
+    "run_viewer",
     "stack_params",
     "start_quantities",
     "summarize",

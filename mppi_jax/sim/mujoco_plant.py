@@ -6,7 +6,9 @@ tick) sends Eq 4 (:func:`mppi_jax.plant.eq4`) with the substep's own ``q``, ``qd
 
 The loop can end early and keep what it did: ``stop`` (a callable asked before every tick)
 returns the log of the ticks done, and a Ctrl-C raises
-:class:`mppi_jax.sim.log.EpisodeInterrupted` with that log.
+:class:`mppi_jax.sim.log.EpisodeInterrupted` with that log. ``on_tick`` (called after every
+tick, outside its timing) sees the plant, the tick's answer and its row, and may hand the
+controller new parameters (a viewer's goal: :mod:`mppi_jax.sim.viewer`).
 """
 
 from __future__ import annotations
@@ -71,6 +73,7 @@ def run_mujoco(
     substeps: int | None = None,
     progress: bool = False,
     stop: Callable[[int], bool] | None = None,
+    on_tick: Callable | None = None,
 ) -> EpisodeLog:
     """Runs the controller in closed loop on the MuJoCo C plant.
 
@@ -94,6 +97,12 @@ def run_mujoco(
       substeps: plant steps per tick; default ``dt / timestep`` (5 for 200 Hz and 1 ms).
       progress: print a line every 0.5 s of simulated time to stderr.
       stop: ``stop(k) -> bool``, asked before every tick; True ends the episode there.
+      on_tick: ``on_tick(k, data, out, state, row) -> params or None``, called after tick
+        ``k`` (outside ``compute_time`` and ``tick_time``) with the plant's ``MjData`` (the
+        state after the tick), the tick's ``ControlOutput`` (host arrays), the controller's
+        new state and the tick's log row (``{field: value}``). Parameters it returns are
+        used from the next tick on; they must have the same structure, shapes and dtypes
+        (traced values: no recompile), e.g. ``params._replace(task=...)`` with a new goal.
 
     Returns:
       The :class:`EpisodeLog` (fewer than ``round(duration / dt)`` rows if ``stop`` ended it).
@@ -141,7 +150,22 @@ def run_mujoco(
     }
     done = [0]  # ticks finished, for the log of an interrupted episode
     try:
-        _loop(controller, params, plant, key, q_init, d, start, sub, n, rows, done, progress, stop)
+        _loop(
+            controller,
+            params,
+            plant,
+            key,
+            q_init,
+            d,
+            start,
+            sub,
+            n,
+            rows,
+            done,
+            progress,
+            stop,
+            on_tick,
+        )
     except KeyboardInterrupt as e:
         k = done[0]
         log = finish_log(_head(rows, k), task, start, dt) if k else None
@@ -155,7 +179,9 @@ def _head(rows: dict, k: int) -> dict:
     return {name: v[:k] for name, v in rows.items()}
 
 
-def _loop(controller, params, plant, key, q_init, d, start, sub, n, rows, done, progress, stop):
+def _loop(
+    controller, params, plant, key, q_init, d, start, sub, n, rows, done, progress, stop, on_tick
+):
     """Compiles the controller, then runs the ticks into ``rows``, counting them in ``done``."""
     robot, task = controller.robot, controller.task
     m = robot.mj_model
@@ -233,3 +259,7 @@ def _loop(controller, params, plant, key, q_init, d, start, sub, n, rows, done, 
             )
             t_report += 0.5
         done[0] = k + 1
+        if on_tick is not None:
+            new = on_tick(k, d, out, state, {name: v[k] for name, v in rows.items()})
+            if new is not None:
+                params = new
