@@ -6,7 +6,9 @@ tick) sends Eq 4 (:func:`mppi_jax.plant.eq4`) with the substep's own ``q``, ``qd
 
 The loop can end early and keep what it did: ``stop`` (a callable asked before every tick)
 returns the log of the ticks done, and a Ctrl-C raises
-:class:`mppi_jax.sim.log.EpisodeInterrupted` with that log.
+:class:`mppi_jax.sim.log.EpisodeInterrupted` with that log. ``on_tick`` (called after every
+tick, outside its timing) sees the plant, the tick's answer and its row, and may hand the
+controller new parameters (a viewer's goal: :mod:`mppi_jax.sim.viewer`).
 """
 
 from __future__ import annotations
@@ -72,6 +74,7 @@ def run_mujoco(
     progress: bool = False,
     stop: Callable[[int], bool] | None = None,
     on_compile: Callable[[float | None], None] | None = None,
+    on_tick: Callable | None = None,
 ) -> EpisodeLog:
     """Runs the controller in closed loop on the MuJoCo C plant.
 
@@ -98,6 +101,12 @@ def run_mujoco(
       on_compile: called with None just before the warm-up call (the compile, unless the
         controller's step is already compiled for these shapes) and with its wall time [s]
         after it (a caller's progress message; nothing is printed here).
+      on_tick: ``on_tick(k, data, out, state, row) -> params or None``, called after tick
+        ``k`` (outside ``compute_time`` and ``tick_time``) with the plant's ``MjData`` (the
+        state after the tick), the tick's ``ControlOutput`` (host arrays), the controller's
+        new state and the tick's log row (``{field: value}``). Parameters it returns are
+        used from the next tick on; they must have the same structure, shapes and dtypes
+        (traced values: no recompile), e.g. ``params._replace(task=...)`` with a new goal.
 
     Returns:
       The :class:`EpisodeLog` (fewer than ``round(duration / dt)`` rows if ``stop`` ended it).
@@ -146,7 +155,7 @@ def run_mujoco(
     done = [0]  # ticks finished, for the log of an interrupted episode
     try:
         episode = (controller, params, plant, key, q_init, d, start, sub, n, rows, done)
-        _loop(*episode, progress, stop, on_compile)
+        _loop(*episode, progress, stop, on_compile, on_tick)
     except KeyboardInterrupt as e:
         k = done[0]
         log = finish_log(_head(rows, k), task, start, dt) if k else None
@@ -161,7 +170,21 @@ def _head(rows: dict, k: int) -> dict:
 
 
 def _loop(
-    controller, params, plant, key, q_init, d, start, sub, n, rows, done, progress, stop, on_compile
+    controller,
+    params,
+    plant,
+    key,
+    q_init,
+    d,
+    start,
+    sub,
+    n,
+    rows,
+    done,
+    progress,
+    stop,
+    on_compile,
+    on_tick,
 ):
     """Compiles the controller, then runs the ticks into ``rows``, counting them in ``done``."""
     robot, task = controller.robot, controller.task
@@ -245,3 +268,7 @@ def _loop(
             )
             t_report += 0.5
         done[0] = k + 1
+        if on_tick is not None:
+            new = on_tick(k, d, out, state, {name: v[k] for name, v in rows.items()})
+            if new is not None:
+                params = new
