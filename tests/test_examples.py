@@ -48,6 +48,14 @@ def test_custom_cost(tmp_path):
 
 
 @pytest.mark.slow
+def test_many_goals(tmp_path):
+    out = _run([str(ROOT / "examples/many_goals.py"), "5"], tmp_path)
+    lines = [x for x in out.splitlines() if x.startswith("goal (")]
+    assert len(lines) == 6 and all(x.endswith("ok True") for x in lines)
+    assert "compiled programs: 1" in out  # six goals, one program
+
+
+@pytest.mark.slow
 def test_sweep_from_python(tmp_path, monkeypatch, capsys):
     pytest.importorskip("pandas")
     out = tmp_path / "sweep"
