@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import argparse
+import json
 import math
+from pathlib import Path
 
 __all__ = [
     "EXIT_CODES",
@@ -15,6 +17,7 @@ __all__ = [
     "gain_list",
     "named_values",
     "add_shared",
+    "read_json",
 ]
 
 #: The exit codes of ``mppi-leg`` (see the module docstring).
@@ -176,3 +179,40 @@ def named_values(s: str):
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected numbers after {name}=; got {s!r}") from None
     return name.strip(), v
+
+
+def read_json(path, flag: str, kind: type, what: str):
+    """The JSON document of the file ``path`` (given as ``flag``), which must be a ``kind``.
+
+    Args:
+      path: the file.
+      flag: the option that named it, for the messages (e.g. ``"--configs"``).
+      kind: ``dict`` or ``list``: what the document must be.
+      what: what it is, for the messages (e.g. "a JSON list of configuration dicts").
+
+    Raises:
+      FileNotFoundError: if there is no such file.
+      PermissionError: if it cannot be read.
+      ValueError: if it is a folder, not UTF-8, not JSON (naming the line and column) or not
+        a ``kind``; each naming the file.
+    """
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise FileNotFoundError(f"{flag} {path}: no such file.") from None
+    except IsADirectoryError:
+        raise ValueError(f"{flag} {path} is a folder, not {what}.") from None
+    except PermissionError:
+        raise PermissionError(f"{flag} {path}: permission denied.") from None
+    except UnicodeDecodeError as e:
+        raise ValueError(f"{flag} {path}: not UTF-8 text ({e.reason} at byte {e.start}).") from None
+    try:
+        doc = json.loads(text)
+    except json.JSONDecodeError as e:
+        raise ValueError(
+            f"{flag} {path}: not valid JSON: {e.msg} at line {e.lineno} column {e.colno}."
+        ) from None
+    if not isinstance(doc, kind):
+        raise ValueError(f"{flag} {path}: expected {what}, got a {type(doc).__name__}.")
+    return doc

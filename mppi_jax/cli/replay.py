@@ -10,8 +10,9 @@ stack runs, with a warning, as its numbers may then differ.
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
+
+from mppi_jax.cli.options import read_json
 
 __all__ = ["REPLAYED", "read_record", "apply_record", "provenance_notes"]
 
@@ -66,22 +67,7 @@ def read_record(path) -> dict:
     from mppi_jax.robots.planar_leg import SCENARIOS
 
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise FileNotFoundError(f"--config {path}: no such file.") from None
-    except IsADirectoryError:
-        raise ValueError(f"--config {path} is a folder, not a run's JSON file.") from None
-    except UnicodeDecodeError as e:
-        raise ValueError(f"--config {path}: not UTF-8 text ({e.reason}).") from None
-    try:
-        rec = json.loads(text)
-    except json.JSONDecodeError as e:
-        raise ValueError(
-            f"--config {path}: not valid JSON: {e.msg} at line {e.lineno} column {e.colno}."
-        ) from None
-    if not isinstance(rec, dict):
-        raise ValueError(f"--config {path}: expected a run's JSON object, got a list or value.")
+    rec = read_json(path, "--config", dict, "a run's JSON object")
 
     def bad(key, what):
         return ValueError(f"--config {path}: {key}={rec.get(key)!r} {what}.")

@@ -2,10 +2,9 @@
 
 from __future__ import annotations
 
-import json
-from pathlib import Path
-
 import jax
+
+from mppi_jax.cli.options import read_json
 
 __all__ = ["sweep", "read_configs"]
 
@@ -19,31 +18,7 @@ def read_configs(path) -> list:
       ValueError: if it is a folder, not UTF-8, not JSON (naming the line and column) or
         not a JSON list; each naming the file.
     """
-    path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise FileNotFoundError(f"--configs {path}: no such file.") from None
-    except IsADirectoryError:
-        raise ValueError(f"--configs {path} is a folder, not a JSON file.") from None
-    except PermissionError:
-        raise PermissionError(f"--configs {path}: permission denied.") from None
-    except UnicodeDecodeError as e:
-        raise ValueError(
-            f"--configs {path}: not UTF-8 text ({e.reason} at byte {e.start})."
-        ) from None
-    try:
-        items = json.loads(text)
-    except json.JSONDecodeError as e:
-        raise ValueError(
-            f"--configs {path}: not valid JSON: {e.msg} at line {e.lineno} column {e.colno}."
-        ) from None
-    if not isinstance(items, list):
-        raise ValueError(
-            f"--configs {path}: expected a JSON list of configuration dicts, got a "
-            f"{type(items).__name__}."
-        )
-    return items
+    return read_json(path, "--configs", list, "a JSON list of configuration dicts")
 
 
 def sweep(args, parser) -> int:
