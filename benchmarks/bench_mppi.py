@@ -10,6 +10,9 @@ shared machine hits them alike:
 - ``ours``: :func:`mppi_jax.make_controller`'s jitted step (Eq 3 rollouts, fast path: the
   closed-form planar-tree terms of :mod:`mppi_jax.dynamics.planar`, unrolled small Cholesky
   solves).
+- ``ours_scan``: ours with ``rollout="scan"``: a ``lax.scan`` per sample, vmapped. The
+  same as ``ours`` on a CPU; on a GPU ``ours`` runs the fused Pallas rollout
+  (``rollout="auto"``, :mod:`mppi_jax.fused`) and this is the path before it.
 - ``ours_noloop``: ours with no loop in the program (``scan_unroll=T``,
   ``joint_stops="always"``): fewer, larger kernels (measured on an H100: no faster).
 - ``ours_mjx``: the same with the rigid-body terms from MJX (its analytic ``Jcdot qd``): the
@@ -50,12 +53,13 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-IMPLS = ("ours", "ours_noloop", "ours_mjx", "straightforward", "mujoco_rollout")
+IMPLS = ("ours", "ours_scan", "ours_noloop", "ours_mjx", "straightforward", "mujoco_rollout")
 
 #: The dynamics backend options (``mppi_jax.load_robot``'s) each JAX implementation's robot
 #: is loaded with.
 _OPTIONS = {
     "ours": {},
+    "ours_scan": {},
     "ours_noloop": {},
     "ours_mjx": {"terms": "mjx"},
     "straightforward": {"terms": "mjx", "linalg": "lapack", "jcdot": "jvp"},
@@ -131,7 +135,9 @@ def _jax_impl(model: str, N: int, T: int, impl: str, unroll: int = 1, devices=1)
     if impl == "ours_noloop":
         # No loop left in the program: the horizon unrolled and the held-joint path taken
         # always (no lax.cond).
-        cfg = dict(num_samples=N, horizon=T, scan_unroll=T, joint_stops="always")
+        cfg = dict(num_samples=N, horizon=T, scan_unroll=T, joint_stops="always", rollout="scan")
+    elif impl == "ours_scan":
+        cfg = dict(num_samples=N, horizon=T, scan_unroll=unroll, rollout="scan")
     else:
         cfg = dict(num_samples=N, horizon=T, scan_unroll=unroll)
     ctrl = planar_leg.make_controller(robot, task, **cfg)

@@ -113,13 +113,20 @@ def main(argv=None) -> int:
 
 
 def _profile(a, v: str) -> dict:
-    """Builds, compiles and profiles one variant ``joint_stops:scan_unroll``."""
+    """Builds, compiles and profiles one variant ``joint_stops:scan_unroll[:rollout[:packed]]``.
+
+    ``packed``: the fused kernels' shared inputs packed into vectors
+    (``mppi_jax.fused.kernel.PACK``) instead of one kernel argument per leaf.
+    """
     import jax
 
     import mppi_jax as mj
     from mppi_jax.robots import planar_leg
 
-    joint_stops, unroll = v.split(":")
+    joint_stops, unroll, *rest = v.split(":")
+    from mppi_jax.fused import kernel as fused_kernel
+
+    fused_kernel.PACK = rest[1:] == ["packed"]
     robot = mj.load_robot(a.model)
     ctrl = planar_leg.make_controller(
         robot,
@@ -128,6 +135,7 @@ def _profile(a, v: str) -> dict:
         horizon=a.horizon,
         joint_stops=joint_stops,
         scan_unroll=int(unroll),
+        rollout=rest[0] if rest else "auto",
     )
     x, z = planar_leg.stance(robot)
     params = ctrl.make_params(goal=(x + 0.03, z - 0.03))

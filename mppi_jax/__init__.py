@@ -8,7 +8,7 @@ The layers, bottom up: the robot (:mod:`.robot`), its contact-consistent dynamic
 closed loops (:mod:`.sim`), sweeps (:mod:`.sweep`) and the command line (:mod:`.cli`).
 """
 
-from mppi_jax import costs, memory, mppi, robots, sim, task
+from mppi_jax import costs, fused, memory, mppi, robots, sim, task
 from mppi_jax.contact import contact_quantities, support_distance
 from mppi_jax.controller import (
     Controller,
@@ -53,6 +53,7 @@ __all__ = [
     "contact_frame",
     "contact_quantities",
     "costs",
+    "fused",
     "eq4",
     "load_robot",
     "make_controller",

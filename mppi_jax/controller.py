@@ -34,13 +34,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from mppi_jax import dynamics, mppi
+from mppi_jax import dynamics, fused, mppi
 from mppi_jax import linalg as la
 from mppi_jax.contact import contact_quantities
 from mppi_jax.memory import check_memory
 from mppi_jax.robot import Robot
 from mppi_jax.task import check_scalar, weighted_sum
-from mppi_jax.types import Horizon, State, Step, Task
+from mppi_jax.types import ControlOutput, Horizon, Rollout, State, Step, Task
 
 __all__ = [
     "JOINT_STOPS",
@@ -58,6 +58,9 @@ __all__ = [
 
 #: The choices of :attr:`ControllerConfig.joint_stops`.
 JOINT_STOPS = ("off", "branch", "always")
+
+#: The choices of :attr:`ControllerConfig.rollout`.
+ROLLOUTS = ("auto", "scan", "fused")
 
 #: A joint within this distance of a limit at the start of a tick counts as resting on its
 #: stop [rad or m] (MuJoCo's soft limit lets it sit a few mrad past the limit).
@@ -98,6 +101,12 @@ class ControllerConfig:
       sample_devices: split the ``N`` rollouts over the first ``k`` of ``jax.devices()``
         (``None``: all of them; 1: no split). ``N`` must be a multiple of ``k``; checked
         when the controller is made (building a config starts no JAX backend).
+      rollout: how the ``N`` rollouts run. ``"scan"``: a ``lax.scan`` per sample, vmapped
+        (XLA fuses it into a few kernels per step). ``"fused"``: the whole horizon of every
+        sample in one Pallas kernel (:mod:`mppi_jax.fused`), compiled by Triton on a GPU;
+        elsewhere it runs through Pallas's interpreter, which is exact but slow (for tests).
+        ``"auto"`` (default): ``"fused"`` on a GPU where the step can be fused, else
+        ``"scan"``. ``scan_unroll`` applies to ``"scan"`` only.
     """
 
     num_samples: int = 100
@@ -107,6 +116,7 @@ class ControllerConfig:
     joint_stops: str = "branch"
     scan_unroll: int = 1
     sample_devices: int | None = 1
+    rollout: str = "auto"
 
     def __post_init__(self):
         _int_at_least("num_samples", self.num_samples, 1)
@@ -129,6 +139,8 @@ class ControllerConfig:
             raise ValueError(
                 f"joint_stops={self.joint_stops!r}: choose one of {list(JOINT_STOPS)}."
             )
+        if self.rollout not in ROLLOUTS:
+            raise ValueError(f"rollout={self.rollout!r}: choose one of {list(ROLLOUTS)}.")
 
 
 class ControllerParams(NamedTuple):
@@ -159,61 +171,6 @@ class ControllerState(NamedTuple):
     last_q: jax.Array
     last_qd: jax.Array
     task: Any
-
-
-class ControlOutput(NamedTuple):
-    """One tick's command and diagnostics.
-
-    Attributes:
-      tau_star: MPPI feedforward torque ``(nu,)`` [N m].
-      q_des, qd_des: the model's predicted state one step ahead (Eq 4's targets).
-      ok: the tick was clean: the measured state, MPPI's command, the holding torque and the
-        prediction were all finite. Where one was not, a finite fallback took its place (the
-        last finite measurement; zero correction, with the mean reset; zero holding torque;
-        the measured pose as ``q_des``): the command is always finite, and this flag says it
-        is a fallback.
-      best_cost, mean_cost, ess: MPPI diagnostics.
-      cost_spread: standard deviation of the finite sample costs.
-      support_violation: fraction of the samples whose ZMP left the support region at some
-        step of the horizon.
-      pred_zmp: ZMP of the commanded step in the first contact frame ``(x,)`` [m].
-      pred_fz: normal force of the commanded step [N].
-      reference: the task's reference of this tick (row 0 of its plan) ``(d,)``.
-    """
-
-    tau_star: jax.Array
-    q_des: jax.Array
-    qd_des: jax.Array
-    ok: jax.Array
-    best_cost: jax.Array
-    mean_cost: jax.Array
-    ess: jax.Array
-    cost_spread: jax.Array
-    support_violation: jax.Array
-    pred_zmp: jax.Array
-    pred_fz: jax.Array
-    reference: jax.Array
-
-
-class Rollout(NamedTuple):
-    """One rollout of given corrections, whole (:attr:`Controller.inspect`).
-
-    Attributes:
-      q, qd: the state after each step, ``(T, nq)``, ``(T, nv)``.
-      position: the task's observed position after each step (``task.observe``) ``(T, d)``.
-      reference: the task's reference of each step ``(T, d_ref)``.
-      terms: the weighted cost terms of each step, ``{name: (T,)}``.
-      zmp: the ZMP of each step in the world ``(T, 3)`` [m].
-      fz: the normal force of each step [N] ``(T,)``.
-    """
-
-    q: jax.Array
-    qd: jax.Array
-    position: jax.Array
-    reference: jax.Array
-    terms: dict
-    zmp: jax.Array
-    fz: jax.Array
 
 
 class Controller(NamedTuple):
@@ -372,9 +329,20 @@ def make_controller(
         _, out = jax.lax.scan(body, x0, (u, jnp.arange(T), ref), unroll=min(config.scan_unroll, T))
         return out
 
+    def by_stops(rollouts, held, u):
+        """``rollouts(with_stops)(u)`` with the joint-stop model that ``joint_stops`` asks for."""
+        if config.joint_stops == "off":
+            return rollouts(False)(u)
+        if config.joint_stops == "always":
+            return rollouts(True)(u)
+        # The mask depends on the tick's start state only (not on the sample), so under the
+        # vmap over samples this stays a real branch: the plain path unless a joint is on
+        # its stop.
+        return jax.lax.cond(jnp.any(held > 0), rollouts(True), rollouts(False), u)
+
     def rollout(ctx, u):
+        """One sample's step costs and whether its ZMP left the support (vmapped by MPPI)."""
         x0, ref, rest = ctx
-        held = rest[3]
 
         def run(with_stops):
             def f(u):
@@ -383,22 +351,54 @@ def make_controller(
 
             return f
 
-        if config.joint_stops == "off":
-            return run(False)(u)
-        if config.joint_stops == "always":
-            return run(True)(u)
-        # The mask depends on the tick's start state only (not on the sample), so under the
-        # vmap over samples this stays a real branch: the plain path unless a joint is on
-        # its stop.
-        return jax.lax.cond(jnp.any(held > 0), run(True), run(False), u)
+        return by_stops(run, rest[3], u)
 
-    def prepare(params: ControllerParams, state: ControllerState, q, qd):
+    @functools.cache
+    def fused_path(with_stops: bool):
+        """The horizon of all samples in one Pallas kernel (built once per stop mode)."""
+
+        def step_fn(consts, x, u_k, k, ref_k):
+            return body_fn(consts, with_stops, False)(x, (u_k, k, ref_k))
+
+        return fused.batched_scan(step_fn, length=T, interpret=jax.default_backend() != "gpu")
+
+    def fused_rollouts(ctx, u):
+        """:func:`rollout` for all ``N`` samples at once, through :func:`fused_path`."""
+        x0, ref, rest = ctx
+
+        def run(with_stops):
+            def f(u):
+                c, bad = fused_path(with_stops)(rest, x0, u, ref)
+                return c, jnp.any(bad, axis=1)
+
+            return f
+
+        return by_stops(run, rest[3], u)
+
+    use_fused = config.rollout == "fused" or (
+        config.rollout == "auto" and robot.terms == "planar" and jax.default_backend() == "gpu"
+    )
+
+    def rollout_step(mp, ms, ctx):
+        """``mppi.step`` through the fused kernel where chosen, else the vmapped scan."""
+        if use_fused:
+            try:
+                return mppi.step(mcfg, mp, ms, fused_rollouts, ctx, batched=True)
+            except NotImplementedError as err:
+                if config.rollout == "fused":
+                    raise ValueError(
+                        f"rollout='fused': this task's step cannot be fused ({err}); use "
+                        f"rollout='scan'."
+                    ) from err
+        return mppi.step(mcfg, mp, ms, rollout, ctx)
+
+    def prepare(task_params, task_state, last_q, last_qd, q, qd):
         """The tick's common part: the guarded state, the plan and the stance quantities."""
         ok = jnp.all(jnp.isfinite(q)) & jnp.all(jnp.isfinite(qd))
-        q = jnp.where(ok, q, state.last_q)
-        qd = jnp.where(ok, qd, state.last_qd)
+        q = jnp.where(ok, q, last_q)
+        qd = jnp.where(ok, qd, last_qd)
         x0 = State(q, qd)
-        ref, task_state = task.plan(params.task, state.task, x0, horizon)
+        ref, task_state = task.plan(task_params, task_state, x0, horizon)
         tau_ff, _ = dynamics.static_torques(robot, q)
         frames = dynamics.contact_frame(robot, q)
         if config.joint_stops == "off":
@@ -407,26 +407,23 @@ def make_controller(
             held, side = stops_at(q)
         return ok, x0, ref, task_state, tau_ff, frames, held, side
 
-    def _step(params: ControllerParams, state: ControllerState, q, qd):
-        _check_state(robot, q, qd)
-        ok, x0, ref, task_state, tau_ff, frames, held, side = prepare(params, state, q, qd)
-        lim_d = jnp.asarray(lim, x0.q.dtype)
-        mp = mppi.MPPIParams(
-            sigma=params.sigma * jnp.asarray(tau_max, x0.q.dtype),
-            temperature=params.temperature,
-            control_cost=jnp.zeros((), x0.q.dtype),
-            u_min=lim_d[:, 0] - tau_ff,
-            u_max=lim_d[:, 1] - tau_ff,
-        )
-        ctx = (x0, ref, (params.task, tau_ff, frames, held, side))
+    def before(task_params, task_state, last_q, last_qd, mean, q, qd):
+        """:func:`prepare`, the bounds of the corrections, the warm start within them."""
+        parts = prepare(task_params, task_state, last_q, last_qd, q, qd)
+        tau_ff = parts[4]
+        lim_d = jnp.asarray(lim, tau_ff.dtype)
+        u_min, u_max = lim_d[:, 0] - tau_ff, lim_d[:, 1] - tau_ff
         # Re-express the warm-started corrections within the current limits.
-        ms = state.mppi._replace(mean=jnp.clip(state.mppi.mean, mp.u_min, mp.u_max))
-        u0, ms, info = mppi.step(mcfg, mp, ms, rollout, ctx)
+        return parts, u_min, u_max, jnp.clip(mean, u_min, u_max)
+
+    def after(u0, mean, tau_ff, x0, held, frames):
+        """The command, its prediction and its checks, from MPPI's first correction."""
         # A non-finite command (a NaN parameter, a singular pose) is never returned silently:
         # the holding torque (or zero) goes out instead, the flag says so, and the mean
         # restarts from zero so that one bad tick cannot poison the next ones.
-        good = la.all_finite(u0, ms.mean)
-        ms = ms._replace(mean=jnp.where(good, ms.mean, 0.0))
+        lim_d = jnp.asarray(lim, tau_ff.dtype)
+        good = la.all_finite(u0, mean)
+        mean = jnp.where(good, mean, 0.0)
         u0 = jnp.where(good, u0, 0.0)
         ff_ok = la.all_finite(tau_ff)
         tau_star = jnp.clip(jnp.where(ff_ok, tau_ff, 0.0) + u0, lim_d[:, 0], lim_d[:, 1])
@@ -436,21 +433,59 @@ def make_controller(
         q_des = jnp.where(pred_ok, x1.q, x0.q)
         qd_des = jnp.where(pred_ok, x1.qd, jnp.zeros_like(x0.qd))
         cq = contact_quantities(robot, out.wrench, frames)
+        checks = good & ff_ok & pred_ok
+        return mean, tau_star, q_des, qd_des, checks, cq.zmp_local[0], cq.normal_force
+
+    def one_kernel(fn):
+        """``fn`` as one Pallas program where the rollouts are fused (else as it is)."""
+        if not use_fused:
+            return fn
+
+        def run(*args):
+            try:
+                return fused.call(fn, interpret=jax.default_backend() != "gpu")(*args)
+            except NotImplementedError:
+                return fn(*args)  # this task's plan, say, has a part that cannot be fused
+
+        return run
+
+    before_k, after_k = one_kernel(before), one_kernel(after)
+
+    def _step(params: ControllerParams, state: ControllerState, q, qd):
+        _check_state(robot, q, qd)
+        parts, u_min, u_max, mean = before_k(
+            params.task, state.task, state.last_q, state.last_qd, state.mppi.mean, q, qd
+        )
+        ok, x0, ref, task_state, tau_ff, frames, held, side = parts
+        mp = mppi.MPPIParams(
+            sigma=params.sigma * jnp.asarray(tau_max, x0.q.dtype),
+            temperature=params.temperature,
+            control_cost=jnp.zeros((), x0.q.dtype),
+            u_min=u_min,
+            u_max=u_max,
+        )
+        ctx = (x0, ref, (params.task, tau_ff, frames, held, side))
+        u0, ms, info = rollout_step(mp, state.mppi._replace(mean=mean), ctx)
+        mean, tau_star, q_des, qd_des, checks, pred_zmp, pred_fz = after_k(
+            u0, ms.mean, tau_ff, x0, held, frames
+        )
         result = ControlOutput(
             tau_star=tau_star,
             q_des=q_des,
             qd_des=qd_des,
-            ok=ok & good & ff_ok & pred_ok,
+            ok=ok & checks,
             best_cost=info.best_cost,
             mean_cost=info.mean_cost,
             ess=info.ess,
             cost_spread=jnp.std(jnp.where(jnp.isfinite(info.costs), info.costs, 0.0)),
             support_violation=jnp.mean(info.aux.astype(x0.q.dtype)),
-            pred_zmp=cq.zmp_local[0],
-            pred_fz=cq.normal_force,
+            pred_zmp=pred_zmp,
+            pred_fz=pred_fz,
             reference=ref[0],
         )
-        new = ControllerState(mppi=ms, last_q=x0.q, last_qd=x0.qd, task=task_state)
+        new = ControllerState(
+            mppi=ms._replace(mean=mean), last_q=x0.q, last_qd=x0.qd, task=task_state
+        )
         return result, new
 
     def _inspect(params: ControllerParams, state: ControllerState, q, qd, u) -> Rollout:
@@ -459,7 +494,9 @@ def make_controller(
             raise ValueError(
                 f"u has shape {jnp.shape(u)}; this controller needs ({T}, {robot.nu})."
             )
-        _, x0, ref, _, tau_ff, frames, held, side = prepare(params, state, q, qd)
+        _, x0, ref, _, tau_ff, frames, held, side = prepare(
+            params.task, state.task, state.last_q, state.last_qd, q, qd
+        )
         with_stops = config.joint_stops != "off"
         ctx = (params.task, tau_ff, frames, held, side)
         x, terms, zmp, fz = scan(ctx, x0, ref, u, with_stops, True)

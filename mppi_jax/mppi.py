@@ -632,6 +632,8 @@ def step(
     state: MPPIState,
     rollout_fn: Callable[[Any, jax.Array], tuple[jax.Array, Any]],
     x0: Any,
+    *,
+    batched: bool = False,
 ) -> tuple[jax.Array, MPPIState, MPPIInfo]:
     """One MPPI iteration: sample, roll out, reweight, update, shift.
 
@@ -646,6 +648,9 @@ def step(
         ``controls`` ``(T, nu)``, ``step_costs`` ``(T,)`` (terminal cost added into the last
         step), ``aux`` any pytree. It is vmapped over the ``N`` samples (``x0`` shared).
       x0: the initial state of the rollouts, any pytree (passed unbatched to every sample).
+      batched: ``rollout_fn`` already rolls out all samples: it takes ``controls``
+        ``(N, T, nu)`` and returns ``(step_costs (N, T), aux)`` (a fused kernel, say); it
+        is not vmapped (with ``sample_mesh`` it gets each device's slice of the samples).
 
     Returns:
       ``(action, new_state, info)``: ``action`` ``(nu,)`` is the first control of the
@@ -662,7 +667,7 @@ def step(
     N, T = config.num_samples, config.horizon
     key, sub = jax.random.split(state.key)
     eps, controls = sample(config, params, state.mean, sub)
-    out = _batched_rollout(config, rollout_fn)(x0, controls)
+    out = _batched_rollout(config, rollout_fn, batched)(x0, controls)
     if not (isinstance(out, (tuple, list)) and len(out) == 2):
         raise ValueError(
             f"rollout_fn returned {type(out).__name__}; it must return (step_costs (T,), aux)"
@@ -700,9 +705,9 @@ def step(
     return new_mean[0], new_state, info
 
 
-def _batched_rollout(config: MPPIConfig, rollout_fn):
+def _batched_rollout(config: MPPIConfig, rollout_fn, is_batched: bool = False):
     """``rollout_fn`` vmapped over the samples, split over ``config.sample_mesh`` if set."""
-    batched = jax.vmap(rollout_fn, in_axes=(None, 0))
+    batched = rollout_fn if is_batched else jax.vmap(rollout_fn, in_axes=(None, 0))
     mesh = config.sample_mesh
     if mesh is None:
         return batched

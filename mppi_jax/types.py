@@ -18,6 +18,8 @@ __all__ = [
     "Horizon",
     "Step",
     "Task",
+    "ControlOutput",
+    "Rollout",
 ]
 
 
@@ -180,3 +182,58 @@ class Task(NamedTuple):
     make_params: Callable
     evaluate: Callable
     observe: Callable
+
+
+class ControlOutput(NamedTuple):
+    """One tick's command and diagnostics.
+
+    Attributes:
+      tau_star: MPPI feedforward torque ``(nu,)`` [N m].
+      q_des, qd_des: the model's predicted state one step ahead (Eq 4's targets).
+      ok: the tick was clean: the measured state, MPPI's command, the holding torque and the
+        prediction were all finite. Where one was not, a finite fallback took its place (the
+        last finite measurement; zero correction, with the mean reset; zero holding torque;
+        the measured pose as ``q_des``): the command is always finite, and this flag says it
+        is a fallback.
+      best_cost, mean_cost, ess: MPPI diagnostics.
+      cost_spread: standard deviation of the finite sample costs.
+      support_violation: fraction of the samples whose ZMP left the support region at some
+        step of the horizon.
+      pred_zmp: ZMP of the commanded step in the first contact frame ``(x,)`` [m].
+      pred_fz: normal force of the commanded step [N].
+      reference: the task's reference of this tick (row 0 of its plan) ``(d,)``.
+    """
+
+    tau_star: jax.Array
+    q_des: jax.Array
+    qd_des: jax.Array
+    ok: jax.Array
+    best_cost: jax.Array
+    mean_cost: jax.Array
+    ess: jax.Array
+    cost_spread: jax.Array
+    support_violation: jax.Array
+    pred_zmp: jax.Array
+    pred_fz: jax.Array
+    reference: jax.Array
+
+
+class Rollout(NamedTuple):
+    """One rollout of given corrections, whole (:attr:`Controller.inspect`).
+
+    Attributes:
+      q, qd: the state after each step, ``(T, nq)``, ``(T, nv)``.
+      position: the task's observed position after each step (``task.observe``) ``(T, d)``.
+      reference: the task's reference of each step ``(T, d_ref)``.
+      terms: the weighted cost terms of each step, ``{name: (T,)}``.
+      zmp: the ZMP of each step in the world ``(T, 3)`` [m].
+      fz: the normal force of each step [N] ``(T,)``.
+    """
+
+    q: jax.Array
+    qd: jax.Array
+    position: jax.Array
+    reference: jax.Array
+    terms: dict
+    zmp: jax.Array
+    fz: jax.Array
