@@ -215,6 +215,28 @@ def test_controller_fused_equals_scan_free_with_stops_always():
     )
 
 
+@pytest.mark.parametrize("pack", [True, False])
+def test_kernels_lower_for_triton_without_a_gpu(pack):
+    """Pallas's Triton lowering (what a GPU would compile) runs on any machine: a kernel that
+    Triton's lowering refuses is caught here, not first on a GPU."""
+    f = batched_scan(_toy_step, length=4, block=16, pack=pack)
+    text = jax.jit(f).trace(*_toy_inputs()).lower(lowering_platforms=("cuda",)).as_text()
+    assert "triton" in text.lower()
+
+
+@pytest.mark.slow
+def test_fused_tick_lowers_for_triton(rail, monkeypatch):
+    monkeypatch.setattr(jax, "default_backend", lambda: "gpu")  # compile, not interpret
+    task = planar_leg.goal_task(rail)
+    c = planar_leg.make_controller(rail, task, rollout="fused", num_samples=100)
+    x, z = planar_leg.stance(rail)
+    p = c.make_params(goal=(x + 0.03, z - 0.03))
+    st = c.init(p, rail.q0, jax.random.key(0))
+    low = c.step.trace(p, st, rail.q0, jnp.zeros(rail.nv)).lower(lowering_platforms=("cuda",))
+    # The two rollout kernels of the joint-stop branch, the plan and the prediction.
+    assert low.as_text().count("stablehlo.custom_call @__gpu$xla.gpu.triton") == 4
+
+
 def test_rollout_option_is_checked():
     with pytest.raises(ValueError, match=r"rollout='pallas': choose one of \['auto', 'scan'"):
         mj.ControllerConfig(rollout="pallas")

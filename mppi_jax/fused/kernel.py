@@ -40,12 +40,13 @@ __all__ = ["batched_scan", "call", "BLOCK"]
 #: Samples per program (one lane each).
 BLOCK = 128
 
-#: Shared inputs and single-program outputs: ``False``: one kernel argument per leaf, read and
-#: written a scalar at a time (no packing before a kernel, no slicing after it: each would be
-#: a kernel or a copy of its own on a GPU). ``True``: packed into one float and one int32
-#: vector of power-of-two length (the layout Triton's block loads need; kept as the
-#: conservative alternative).
-PACK = False
+#: Shared inputs and single-program outputs. ``True`` (default): packed into one float and one
+#: int32 vector of power-of-two length (the layout Triton's block loads want; the layout
+#: measured on a GPU). ``False``: one kernel argument per leaf, read and written a scalar at
+#: a time, so that no packing runs before a kernel and no slicing after it (each is a kernel
+#: or a copy of its own on a GPU); tested through the interpreter and lowered for CUDA, not
+#: yet run on a GPU.
+PACK = True
 
 
 def _pow2(n: int) -> int:
@@ -102,18 +103,20 @@ class _Leaves:
         return ("leaf", len(self.arrays) - 1, dtype, shape)
 
 
+def _restore(v, dtype):
+    """A loaded scalar back in its leaf's dtype (booleans travel as int32)."""
+    if dtype == jnp.bool_:
+        return v != 0
+    return v if v.dtype == dtype else v.astype(dtype)
+
+
 def _load_leaf(refs, slot, k=None) -> np.ndarray:
+    """The entries of one shared leaf, from its own argument (at step ``k`` if per step)."""
     _, n, dtype, shape = slot
-    ref = refs[n]
     out = np.empty(shape, dtype=object)
     for idx in np.ndindex(shape):
         full = ((k,) if k is not None else ()) + (idx if idx else ((0,) if k is None else ()))
-        v = ref[full]
-        if dtype == jnp.bool_:
-            v = v != 0
-        elif v.dtype != dtype:
-            v = v.astype(dtype)
-        out[idx] = v
+        out[idx] = _restore(refs[n][full], dtype)
     return out
 
 
@@ -123,12 +126,7 @@ def _load(fref, iref, slot, base=0) -> np.ndarray:
     ref = fref if kind == "f" else iref
     out = np.empty(shape, dtype=object)
     for n, idx in enumerate(np.ndindex(shape)):
-        v = ref[base + off + n]
-        if dtype == jnp.bool_:
-            v = v != 0
-        elif v.dtype != dtype:
-            v = v.astype(dtype)
-        out[idx] = v
+        out[idx] = _restore(ref[base + off + n], dtype)
     return out
 
 
