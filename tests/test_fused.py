@@ -203,15 +203,11 @@ def _same_ticks(a, b):
 
 
 def test_controller_fused_equals_scan_rail(rail):
-    """Three ticks of the seed's controller: the same command to rounding either way."""
-    _same_ticks(_ticks(rail, "scan"), _ticks(rail, "fused"))
-
-
-@pytest.mark.slow
-def test_controller_fused_equals_scan_free_with_stops_always():
-    robot = mj.load_robot("planar_leg_free")
+    """Three ticks of the seed's controller: the same command to rounding either way (the
+    joint stops always modelled: the larger of the step's two forms; both legs and the
+    branch on a GPU, below)."""
     _same_ticks(
-        _ticks(robot, "scan", joint_stops="always"), _ticks(robot, "fused", joint_stops="always")
+        _ticks(rail, "scan", joint_stops="always"), _ticks(rail, "fused", joint_stops="always")
     )
 
 
@@ -267,8 +263,10 @@ def test_unfusable_task_falls_back_or_names_the_primitive(rail, monkeypatch):
             mj.fused, name, lambda *a, _f=orig, **k: _f(*a, **{**k, "interpret": True})
         )
     auto = planar_leg.make_controller(rail, bad, rollout="auto", num_samples=8)
-    out, _ = auto.step(p, auto.init(p, rail.q0, jax.random.key(0)), rail.q0, jnp.zeros(rail.nv))
-    assert bool(out.ok)
+    st = auto.init(p, rail.q0, jax.random.key(0))
+    jaxpr = str(jax.make_jaxpr(auto.step)(p, st, rail.q0, jnp.zeros(rail.nv)))
+    # The plan and the prediction still fused, the rollouts on the plain path.
+    assert jaxpr.count("pallas_call[") == 2 and " sort[" in jaxpr
 
 
 @pytest.mark.skipif(not GPU, reason="needs a GPU (Triton)")
