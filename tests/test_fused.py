@@ -151,8 +151,13 @@ def test_entrywise_dot_general():
 
 
 def test_entrywise_refuses_what_it_cannot_do_by_name():
+    v = [jax.ShapeDtypeStruct((3,), jnp.float32)]
     with pytest.raises(NotImplementedError, match="'sort'"):
-        sc.evaluate(jnp.sort, [jax.ShapeDtypeStruct((3,), jnp.float32)], [sc.entries(A[0, :3])])
+        sc.evaluate(jnp.sort, v, [sc.entries(A[0, :3])])
+    with pytest.raises(NotImplementedError, match="'cumlogsumexp'"):
+        sc.evaluate(lambda a: lax.cumlogsumexp(a), v, [sc.entries(A[0, :3])])
+    with pytest.raises(NotImplementedError, match="'top_k'"):
+        sc.evaluate(lambda a: lax.top_k(a, 2)[0], v, [sc.entries(A[0, :3])])
 
     def traced(fn, a, i):
         avals = [jax.ShapeDtypeStruct(a.shape, a.dtype), jax.ShapeDtypeStruct(i.shape, i.dtype)]

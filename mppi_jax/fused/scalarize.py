@@ -505,9 +505,25 @@ def _apply(eqn, ins: list[np.ndarray]) -> list[np.ndarray]:
         return _eval(sub, consts, ins[len(ins) - n :])
     if name in ("stop_gradient",):
         return ins
-    if eqn.primitive.multiple_results or name in _UNSUPPORTED:
+    if eqn.primitive.multiple_results or name in _UNSUPPORTED or not _is_elementwise(eqn):
         raise NotImplementedError(f"primitive {name!r} cannot be evaluated entry by entry")
     return _elementwise(eqn, ins)
+
+
+def _is_elementwise(eqn) -> bool:
+    """Whether an unlisted primitive can be taken entry by entry.
+
+    Every operand must broadcast to the result's shape at the same rank (size-1 axes
+    stretched, as JAX's elementwise primitives allow) or be a scalar: a primitive that
+    changes shapes otherwise and is not in the lists above is refused, not guessed at.
+    """
+    (out,) = eqn.outvars
+    shape = out.aval.shape
+
+    def fits(s):
+        return s == () or (len(s) == len(shape) and all(a in (1, b) for a, b in zip(s, shape)))
+
+    return all(fits(v.aval.shape) for v in eqn.invars)
 
 
 _UNSUPPORTED = {
@@ -532,6 +548,27 @@ _UNSUPPORTED = {
     "scatter_min",
     "scatter_max",
     "custom_linear_solve",
+    "cumlogsumexp",
+    "argsort",
+    "top_k",
+    "approx_top_k",
+    "rng_bit_generator",
+    "rng_uniform",
+    "reduce",
+    "reduce_xor",
+    "reduce_window_sum",
+    "select_and_scatter_add",
+    "tridiagonal_solve",
+    "eig",
+    "schur",
+    "householder_product",
+    "psum",
+    "pmax",
+    "pmin",
+    "all_gather",
+    "all_to_all",
+    "ppermute",
+    "axis_index",
     "pure_callback",
     "io_callback",
     "debug_callback",
