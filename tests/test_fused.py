@@ -207,6 +207,7 @@ def _same_ticks(a, b):
         assert bool(x.ok) and bool(y.ok)
 
 
+@pytest.mark.slow
 def test_controller_fused_equals_scan_rail(rail):
     """Three ticks of the seed's controller: the same command to rounding either way (the
     joint stops always modelled: the larger of the step's two forms; both legs and the
