@@ -223,7 +223,13 @@ def test_kernels_lower_for_triton_without_a_gpu(pack):
     Triton's lowering refuses is caught here, not first on a GPU."""
     f = batched_scan(_toy_step, length=4, block=16, pack=pack)
     text = jax.jit(f).trace(*_toy_inputs()).lower(lowering_platforms=("cuda",)).as_text()
-    assert "triton" in text.lower()
+    assert text.count("stablehlo.custom_call @__gpu$xla.gpu.triton") == 1
+    # Vmapped over episodes (the batched plant, the sweeps): still one kernel.
+    consts, x0, u, xs = _toy_inputs()
+    cb = jax.tree_util.tree_map(lambda a: jnp.stack([a, a]), consts)
+    vf = jax.jit(jax.vmap(f, in_axes=(0, None, 0, None)))
+    low = vf.trace(cb, x0, jnp.stack([u, u]), xs).lower(lowering_platforms=("cuda",))
+    assert low.as_text().count("stablehlo.custom_call @__gpu$xla.gpu.triton") == 1
 
 
 @pytest.mark.slow
