@@ -1,7 +1,9 @@
 """Where one MPPI control step spends its time (a profiling aid, not part of the test suite).
 
-For each variant (``--variants``: ``joint_stops:scan_unroll``, e.g. ``branch:1 always:1
-always:5``) it builds the controller, compiles it, and reports
+For each variant (``--variants``: ``joint_stops:scan_unroll[:rollout[:layout]]``, e.g.
+``branch:1 always:5 branch:1:scan branch:1:fused always:1:fused:leaves``; ``rollout`` as
+``ControllerConfig.rollout``, ``layout`` the fused kernels' ``packed`` or ``leaves``) it
+builds the controller, compiles it, and reports
 
 - the tick as the benchmark times it (state in from host NumPy, torque out to host NumPy),
 - the tick with the state already on the device and only a ``block_until_ready`` at the end
@@ -113,10 +115,11 @@ def main(argv=None) -> int:
 
 
 def _profile(a, v: str) -> dict:
-    """Builds, compiles and profiles one variant ``joint_stops:scan_unroll[:rollout[:packed]]``.
+    """Builds, compiles and profiles one variant ``joint_stops:scan_unroll[:rollout[:layout]]``.
 
-    ``packed``: the fused kernels' shared inputs packed into vectors
-    (``mppi_jax.fused.kernel.PACK``) instead of one kernel argument per leaf.
+    ``layout`` (fused only): ``packed`` (the fused kernels' shared inputs packed into two
+    vectors) or ``leaves`` (one kernel argument per leaf); absent: the library's default
+    (``mppi_jax.fused.kernel.PACK``).
     """
     import jax
 
@@ -126,7 +129,10 @@ def _profile(a, v: str) -> dict:
     joint_stops, unroll, *rest = v.split(":")
     from mppi_jax.fused import kernel as fused_kernel
 
-    fused_kernel.PACK = rest[1:] == ["packed"]
+    default = _profile.__dict__.setdefault("default_pack", fused_kernel.PACK)
+    if rest[1:] and rest[1] not in ("packed", "leaves"):
+        raise SystemExit(f"variant {v!r}: the layout must be 'packed' or 'leaves'.")
+    fused_kernel.PACK = rest[1] == "packed" if rest[1:] else default
     robot = mj.load_robot(a.model)
     ctrl = planar_leg.make_controller(
         robot,
