@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import warnings
 from typing import Any, NamedTuple
 
 import jax
@@ -390,6 +391,7 @@ def make_controller(
                         f"rollout='fused': this task's step cannot be fused ({err}); use "
                         f"rollout='scan'."
                     ) from err
+                _fallback_warning("rollouts", err)
         return mppi.step(mcfg, mp, ms, rollout, ctx)
 
     def prepare(task_params, task_state, last_q, last_qd, q, qd):
@@ -444,8 +446,9 @@ def make_controller(
         def run(*args):
             try:
                 return fused.call(fn, interpret=jax.default_backend() != "gpu")(*args)
-            except NotImplementedError:
-                return fn(*args)  # this task's plan, say, has a part that cannot be fused
+            except NotImplementedError as err:  # this task's plan, say, cannot be fused
+                _fallback_warning(f"tick's {fn.__name__!r} part", err)
+                return fn(*args)
 
         return run
 
@@ -561,6 +564,15 @@ def make_controller(
         cost_terms=lambda *a: inspect(*a).terms,
         inspect=inspect,
         defaults=defaults,
+    )
+
+
+def _fallback_warning(what: str, err: Exception) -> None:
+    """Said once per compile, when ``rollout="auto"`` runs a part on the plain path."""
+    warnings.warn(
+        f"the {what} cannot be fused into a GPU kernel ({err}); that part runs as XLA "
+        f"compiles it (slower on a GPU, same results). rollout='scan' silences this.",
+        stacklevel=2,
     )
 
 

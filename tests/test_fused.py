@@ -276,7 +276,8 @@ def test_unfusable_task_falls_back_or_names_the_primitive(rail, monkeypatch):
         )
     auto = planar_leg.make_controller(rail, bad, rollout="auto", num_samples=8)
     st = auto.init(p, rail.q0, jax.random.key(0))
-    jaxpr = str(jax.make_jaxpr(auto.step)(p, st, rail.q0, jnp.zeros(rail.nv)))
+    with pytest.warns(UserWarning, match="rollouts cannot be fused.*'sort'.*rollout='scan'"):
+        jaxpr = str(jax.make_jaxpr(auto.step)(p, st, rail.q0, jnp.zeros(rail.nv)))
     # The plan and the prediction still fused, the rollouts on the plain path.
     assert jaxpr.count("pallas_call[") == 2 and " sort[" in jaxpr
 
