@@ -8,6 +8,8 @@ controller's choice and fallback.
 
 from __future__ import annotations
 
+import warnings
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -233,16 +235,24 @@ def test_kernels_lower_for_triton_without_a_gpu(pack):
 
 
 @pytest.mark.slow
-def test_fused_tick_lowers_for_triton(rail, monkeypatch):
+@pytest.mark.parametrize(
+    "model,name", [("planar_leg", "reach"), ("planar_leg_free", "track-circle")]
+)
+def test_fused_tick_lowers_for_triton(model, name, monkeypatch):
+    """The whole tick of a goal task (with the governor) and of a tracking task: every part
+    fused (no fallback: an unfusable part would warn, and warnings are errors here)."""
     monkeypatch.setattr(jax, "default_backend", lambda: "gpu")  # compile, not interpret
-    task = planar_leg.goal_task(rail)
-    c = planar_leg.make_controller(rail, task, rollout="fused", num_samples=100)
-    x, z = planar_leg.stance(rail)
-    p = c.make_params(goal=(x + 0.03, z - 0.03))
-    st = c.init(p, rail.q0, jax.random.key(0))
-    low = c.step.trace(p, st, rail.q0, jnp.zeros(rail.nv)).lower(lowering_platforms=("cuda",))
+    robot = mj.load_robot(model)
+    task = planar_leg.make_task(robot, planar_leg.scenario(name).kind)
+    c = planar_leg.make_controller(robot, task, rollout="auto", num_samples=100)
+    p = c.make_params(**planar_leg.scenario_params(name, planar_leg.stance(robot)))
+    st = c.init(p, robot.q0, jax.random.key(0))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        low = c.step.trace(p, st, robot.q0, jnp.zeros(robot.nv))
+    text = low.lower(lowering_platforms=("cuda",)).as_text()
     # The two rollout kernels of the joint-stop branch, the plan and the prediction.
-    assert low.as_text().count("stablehlo.custom_call @__gpu$xla.gpu.triton") == 4
+    assert text.count("stablehlo.custom_call @__gpu$xla.gpu.triton") == 4
 
 
 def test_rollout_option_is_checked():
