@@ -1,4 +1,4 @@
-"""The whole horizon of every sample in one Pallas kernel.
+"""The whole horizon of every sample in one Pallas kernel; small functions in one program.
 
 :func:`batched_scan` turns a per-sample step ``step_fn(consts, carry, u_k, k, xs_k) ->
 (carry, y_k)`` into ``rollouts(consts, carry0, u, xs) -> ys`` for ``N`` samples, as the plain
@@ -10,13 +10,17 @@ path runs, one scalar per register vector.
 
 Layout (all chosen for Triton, whose blocks must have power-of-two shapes):
 
-- the shared floats (``consts``, ``carry0``, ``xs``) in one vector, the shared integers and
-  booleans in another, each padded to a power of two; read one scalar at a time;
+- the shared values (``consts``, ``carry0``, ``xs``), read one scalar at a time: with
+  :data:`PACK` the floats in one vector and the integers and booleans in another, each
+  padded to a power of two; without it one kernel argument per leaf;
 - ``u`` as ``(rows, N_pad)``: row ``k * nu + j`` holds control ``j`` of step ``k`` of every
   sample, rows padded to a power of two, samples to a multiple of the block;
 - the outputs as one float array ``(rows, N_pad)``, row ``k * m + i`` for entry ``i`` of the
   flattened step output; booleans and integers are stored as floats (exact for 0/1 and
   small counts) and cast back.
+
+:func:`call` runs a function of a few hundred scalars (a tick's plan, its prediction) as one
+single-program kernel the same way.
 
 ``interpret=True`` runs the same kernel through Pallas's interpreter, on any backend: the
 tests check it against the plain path on a CPU.
@@ -310,7 +314,7 @@ def batched_scan(
 
 
 def _split(outs, nx):
-    """The flat outputs of ``flat_step`` (carry leaves, then y leaves)."""
+    """The step's flat outputs split into the carry's leaves and the outputs' leaves."""
     return outs[:nx], outs[nx:]
 
 
