@@ -266,6 +266,8 @@ def make_controller(
     if not isinstance(task, Task):
         raise ValueError(f"task={task!r} is not a mppi_jax.Task (see mppi_jax.types.Task).")
     check_memory(robot, config)
+    # Where the fused kernels compile (Triton) rather than run through Pallas's interpreter.
+    on_gpu = jax.default_backend() == "gpu"
     T, dt = config.horizon, float(config.dt)
     horizon = Horizon(steps=T, dt=dt)
     mcfg = mppi.MPPIConfig(
@@ -361,7 +363,7 @@ def make_controller(
         def step_fn(consts, x, u_k, k, ref_k):
             return body_fn(consts, with_stops, False)(x, (u_k, k, ref_k))
 
-        return fused.batched_scan(step_fn, length=T, interpret=jax.default_backend() != "gpu")
+        return fused.batched_scan(step_fn, length=T, interpret=not on_gpu)
 
     def fused_rollouts(ctx, u):
         """:func:`rollout` for all ``N`` samples at once, through :func:`fused_path`."""
@@ -377,7 +379,7 @@ def make_controller(
         return by_stops(run, rest[3], u)
 
     use_fused = config.rollout == "fused" or (
-        config.rollout == "auto" and robot.terms == "planar" and jax.default_backend() == "gpu"
+        config.rollout == "auto" and robot.terms == "planar" and on_gpu
     )
 
     def rollout_step(mp, ms, ctx):
@@ -445,7 +447,7 @@ def make_controller(
 
         def run(*args):
             try:
-                return fused.call(fn, interpret=jax.default_backend() != "gpu")(*args)
+                return fused.call(fn, interpret=not on_gpu)(*args)
             except NotImplementedError as err:  # this task's plan, say, cannot be fused
                 _fallback_warning(f"tick's {fn.__name__!r} part", err)
                 return fn(*args)

@@ -275,29 +275,15 @@ def run(args, parser) -> int:
         print(f"mppi-leg: {text}", file=sys.stderr, flush=True)
 
     interrupted = moved = False
+    # The host loops' options (the viewer runs the MuJoCo plant's loop).
+    host_loop = dict(duration=duration, key=key, progress=args.progress, on_compile=on_compile)
     try:
         if args.viewer:
             print(f"mppi-leg: viewer: {sim.viewer.HELP}", file=sys.stderr, flush=True)
-            log, params = sim.run_viewer(
-                controller,
-                params,
-                plant,
-                duration=duration,
-                key=key,
-                progress=args.progress,
-                on_compile=on_compile,
-            )
+            log, params = sim.run_viewer(controller, params, plant, **host_loop)
             target, moved = _moved_goal(target, params)
         elif args.plant == "mujoco":
-            log = sim.run_mujoco(
-                controller,
-                params,
-                plant,
-                duration=duration,
-                key=key,
-                progress=args.progress,
-                on_compile=on_compile,
-            )
+            log = sim.run_mujoco(controller, params, plant, **host_loop)
         else:
             log = sim.run_mjx(
                 controller, params, plant, duration=duration, key=key, on_compile=on_compile
