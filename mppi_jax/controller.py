@@ -86,7 +86,12 @@ class ControllerConfig:
       num_samples: MPPI samples ``N`` (the seed: 100).
       horizon: MPPI horizon ``T`` in control steps (the seed: 5; a robot family's defaults
         may differ, see :mod:`mppi_jax.robots`).
-      dt: control period and model step [s] (the seed: 0.005).
+      dt: control period [s] (the seed: 0.005), and the model step of the prediction
+        behind ``q_des``.
+      rollout_dt: the model step of the rollouts [s], at least ``dt`` (``None``: ``dt``, the
+        seed's). A longer step looks further ahead at the same cost per tick (``T`` steps
+        cover ``T x rollout_dt``); each step's correction is held over it, and the warm
+        start advances the sequence by ``dt / rollout_dt`` of a step per tick.
       weighting: ``"trajectory"`` (one weight per sample from its whole cost) or
         ``"per_step"`` (the poster's Eq 1 literally).
       joint_stops: how joints resting on a stop at the start of a tick (within
@@ -113,6 +118,7 @@ class ControllerConfig:
     num_samples: int = 100
     horizon: int = 5
     dt: float = 0.005
+    rollout_dt: float | None = None
     weighting: str = "trajectory"
     joint_stops: str = "branch"
     scan_unroll: int = 1
@@ -132,6 +138,16 @@ class ControllerConfig:
             and self.dt > 0
         ):
             raise ValueError(f"dt={self.dt!r} must be a finite number > 0 [s], e.g. 0.005.")
+        r = self.rollout_dt
+        if r is not None and not (
+            isinstance(r, (int, float))
+            and not isinstance(r, bool)
+            and np.isfinite(r)
+            and r >= self.dt * (1 - 1e-9)
+        ):
+            raise ValueError(
+                f"rollout_dt={r!r} must be a finite number >= dt={self.dt} [s] (or None: dt)."
+            )
         if self.weighting not in mppi.WEIGHTINGS:
             raise ValueError(
                 f"weighting={self.weighting!r}: choose one of {list(mppi.WEIGHTINGS)}."
@@ -269,7 +285,8 @@ def make_controller(
     # Where the fused kernels compile (Triton) rather than run through Pallas's interpreter.
     on_gpu = jax.default_backend() == "gpu"
     T, dt = config.horizon, float(config.dt)
-    horizon = Horizon(steps=T, dt=dt)
+    step_dt = dt if config.rollout_dt is None else float(config.rollout_dt)
+    horizon = Horizon(steps=T, dt=dt, step=step_dt)
     mcfg = mppi.MPPIConfig(
         num_samples=config.num_samples,
         horizon=T,
@@ -277,6 +294,7 @@ def make_controller(
         weighting=config.weighting,
         temperature_scale="relative",
         sample_mesh=_sample_mesh(config),
+        shift_fraction=min(1.0, dt / step_dt),
     )
     dtype = robot.dtype
     tau_max = np.max(np.abs(robot.tau_limits), axis=1)
@@ -311,7 +329,7 @@ def make_controller(
         def body(x, inp):
             u_k, k, ref_k = inp
             tau = jnp.clip(tau_ff + u_k, lo, hi)
-            x1, out = dynamics.step(robot, x, tau, dt, held=held if with_stops else None)
+            x1, out = dynamics.step(robot, x, tau, step_dt, held=held if with_stops else None)
             cq = contact_quantities(robot, out.wrench, frames)
             s = Step(k, x1, out, cq, u_k, tau, side if with_stops else None, frames)
             stage = task.stage_cost(tparams, ref_k, s)

@@ -131,6 +131,9 @@ class MPPIConfig:
         size), and the weights and the update reduce across them. The samples and the
         result are the same as on one device (to rounding); only where the rollouts run
         changes. ``None``: wherever the step runs.
+      shift_fraction: how far :func:`step`'s warm start advances the mean per call, in
+        control steps (1: drop the first step; ``1 / k`` where a step of the sequence lasts
+        ``k`` calls: the sequence is advanced by linear interpolation between its steps).
 
     Raises:
       ValueError: if ``num_samples``, ``horizon`` or ``nu`` is not a positive int (bools are
@@ -147,6 +150,7 @@ class MPPIConfig:
     shift_opt_state: bool = True
     temperature_scale: str = "absolute"
     sample_mesh: jax.sharding.Mesh | None = None
+    shift_fraction: float = 1.0
 
     def __post_init__(self):
         for name in ("num_samples", "horizon", "nu"):
@@ -181,6 +185,13 @@ class MPPIConfig:
                 f"shift_opt_state={self.shift_opt_state!r} is not a bool: pass True or False."
             )
         object.__setattr__(self, "shift_opt_state", bool(self.shift_opt_state))
+        f = self.shift_fraction
+        if isinstance(f, bool) or not isinstance(f, (int, float)) or not 0 < f <= 1:
+            raise ValueError(
+                f"shift_fraction={f!r} must be a number in (0, 1]: the part of a control "
+                f"step the warm start advances per call (1: a whole step)."
+            )
+        object.__setattr__(self, "shift_fraction", float(f))
         mesh = self.sample_mesh
         if mesh is not None:
             if not isinstance(mesh, jax.sharding.Mesh):
@@ -300,9 +311,13 @@ def _clip(x: jax.Array, params: MPPIParams) -> jax.Array:
     return jnp.clip(x, jnp.asarray(params.u_min, x.dtype), jnp.asarray(params.u_max, x.dtype))
 
 
-def _shift_array(x: jax.Array, fill: jax.Array | None) -> jax.Array:
+def _shift_array(x: jax.Array, fill: jax.Array | None, fraction: float = 1.0) -> jax.Array:
     last = x[-1:] if fill is None else fill[None].astype(x.dtype)
-    return jnp.concatenate([x[1:], last], axis=0)
+    nxt = jnp.concatenate([x[1:], last], axis=0)
+    if fraction == 1.0:
+        return nxt
+    # A step of the sequence spans 1 / fraction calls: advance by the linear interpolation.
+    return (1.0 - fraction) * x + fraction * nxt
 
 
 def _masked_softmin(S: jax.Array, finite: jax.Array, lam) -> jax.Array:
@@ -683,9 +698,15 @@ def step(
 
     if config.optimizer is not None and config.shift_opt_state:
         opt_state = jax.tree_util.tree_map(
-            lambda x: _shift_array(x, None) if jnp.shape(x) == new_mean.shape else x, opt_state
+            lambda x: (
+                _shift_array(x, None, config.shift_fraction)
+                if jnp.shape(x) == new_mean.shape
+                else x
+            ),
+            opt_state,
         )
-    new_state = MPPIState(mean=_shift_array(new_mean, None), key=key, opt_state=opt_state)
+    new_mean = _shift_array(new_mean, None, config.shift_fraction)
+    new_state = MPPIState(mean=new_mean, key=key, opt_state=opt_state)
 
     finite = jnp.isfinite(total)
     n_finite = jnp.sum(finite)

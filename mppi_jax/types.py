@@ -106,11 +106,15 @@ class Horizon(NamedTuple):
 
     Attributes:
       steps: number of rollout steps ``T``.
-      dt: the control period and model step [s].
+      dt: the control period [s] (a tick).
+      step: the model step of the rollouts [s] (``dt`` unless the controller's
+        ``rollout_dt`` sets a longer one): step ``k`` of the horizon ends at
+        ``(k + 1) x step`` from now.
     """
 
     steps: int
     dt: float
+    step: float | None = None
 
 
 class Step(NamedTuple):

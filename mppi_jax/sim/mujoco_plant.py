@@ -75,6 +75,8 @@ def run_mujoco(
     stop: Callable[[int], bool] | None = None,
     on_compile: Callable[[float | None], None] | None = None,
     on_tick: Callable | None = None,
+    plant_model: mujoco.MjModel | None = None,
+    sense: Callable | None = None,
 ) -> EpisodeLog:
     """Runs the controller in closed loop on the MuJoCo C plant.
 
@@ -107,6 +109,11 @@ def run_mujoco(
         new state and the tick's log row (``{field: value}``). Parameters it returns are
         used from the next tick on; they must have the same structure, shapes and dtypes
         (traced values: no recompile), e.g. ``params._replace(task=...)`` with a new goal.
+      plant_model: the plant's own ``MjModel`` (default the robot's): the same structure,
+        other numbers (model error: :func:`mppi_jax.sim.disturb.plant_model`).
+      sense: ``sense(k, q, qd) -> (q, qd)``, what the controller measures at tick ``k`` from
+        the plant's state (noise, delay: :func:`mppi_jax.sim.disturb.sensor`); Eq 4 and the
+        log keep the true state.
 
     Returns:
       The :class:`EpisodeLog` (fewer than ``round(duration / dt)`` rows if ``stop`` ended it).
@@ -117,7 +124,18 @@ def run_mujoco(
       EpisodeInterrupted: on a Ctrl-C, with the log of the ticks done.
     """
     robot, task = controller.robot, controller.task
-    m = robot.mj_model
+    m = robot.mj_model if plant_model is None else plant_model
+    if (m.nq, m.nv, m.nu, m.ngeom, m.nsite) != (
+        robot.mj_model.nq,
+        robot.mj_model.nv,
+        robot.mj_model.nu,
+        robot.mj_model.ngeom,
+        robot.mj_model.nsite,
+    ):
+        raise ValueError(
+            "plant_model must have the robot's structure (nq, nv, nu, ngeom, nsite): pass a "
+            "copy of robot.mj_model with other numbers (mppi_jax.sim.disturb.plant_model)."
+        )
     dt = float(controller.config.dt)
     n = num_ticks(dt, duration)
     sub = num_substeps(robot, dt, substeps)
@@ -154,8 +172,8 @@ def run_mujoco(
     }
     done = [0]  # ticks finished, for the log of an interrupted episode
     try:
-        episode = (controller, params, plant, key, q_init, d, start, sub, n, rows, done)
-        _loop(*episode, progress, stop, on_compile, on_tick)
+        episode = (controller, params, plant, key, q_init, m, d, start, sub, n, rows, done)
+        _loop(*episode, progress, stop, on_compile, on_tick, sense)
     except KeyboardInterrupt as e:
         k = done[0]
         log = finish_log(_head(rows, k), task, start, dt) if k else None
@@ -175,6 +193,7 @@ def _loop(
     plant,
     key,
     q_init,
+    m,
     d,
     start,
     sub,
@@ -185,10 +204,10 @@ def _loop(
     stop,
     on_compile,
     on_tick,
+    sense,
 ):
     """Compiles the controller, then runs the ticks into ``rows``, counting them in ``done``."""
     robot, task = controller.robot, controller.task
-    m = robot.mj_model
     dt = float(controller.config.dt)
     foot_g, ground_g = contact_geoms(robot)
     foot_set, ground_set = set(foot_g.tolist()), set(ground_g.tolist())
@@ -217,7 +236,8 @@ def _loop(
         t_tick = time.perf_counter()
         q = d.qpos.copy()
         qd = d.qvel.copy()
-        out, state = controller.step(params, state, q.astype(cdt), qd.astype(cdt))
+        q_seen, qd_seen = (q, qd) if sense is None else sense(k, q, qd)
+        out, state = controller.step(params, state, q_seen.astype(cdt), qd_seen.astype(cdt))
         jax.block_until_ready((out, state))
         compute = time.perf_counter() - t_tick
         out = jax.device_get(out)

@@ -195,7 +195,11 @@ def tracking_task(robot: Robot, *, zmp: str = "smooth") -> Task:
 
     def plan(params: TrackParams, tick, x0, horizon):
         # The time from a tick count, not a running float sum (which drifts in float32).
-        ends = (tick + jnp.arange(1, horizon.steps + 1)).astype(dtype) * horizon.dt
+        k = jnp.arange(1, horizon.steps + 1)
+        if horizon.step is None or horizon.step == horizon.dt:
+            ends = (tick + k).astype(dtype) * horizon.dt
+        else:
+            ends = tick.astype(dtype) * horizon.dt + k.astype(dtype) * horizon.step
         p, v = path_at(params.path, ends)
         return jnp.concatenate([p, v], axis=-1), tick + 1
 

@@ -1,0 +1,260 @@
+"""The balance stress catalogue (:mod:`mppi_jax.stress`) on MuJoCo's C plant: table, JSON, plots.
+
+For each model and preset one controller is compiled; every case of the catalogue runs at
+every seed (pushes by bisection). Each finished episode is appended to the JSON file at once
+(written atomically: an interrupted run keeps every case it finished, and ``--resume`` skips
+them).
+
+Usage (not part of the test suite; about 3 minutes of a 2-core CPU per model, preset and seed
+for the quick catalogue)::
+
+    python benchmarks/robustness.py --quick --seeds 3                    # both legs, both presets
+    python benchmarks/robustness.py --models planar_leg_free --seeds 10  # the full catalogue
+    python benchmarks/robustness.py --set rollout_dt=0.02 --label long   # a controller variant
+    python benchmarks/robustness.py --report out/robustness.json         # table + figures only
+
+Output (``--out``, default ``out/robustness``): ``<label>.json`` (one row per episode or
+bisection), ``<label>.md`` (the table), ``<label>_rings.png`` (success maps of the goal
+rings) and ``<label>_pushes.png`` (recovered impulse against the ankle-strategy bound).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import platform
+import sys
+import time
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from mppi_jax import stress  # noqa: E402
+from mppi_jax.files import dumps, write_atomic  # noqa: E402
+
+
+def _value(text: str):
+    for conv in (int, float):
+        try:
+            return conv(text)
+        except ValueError:
+            pass
+    return {"none": None, "true": True, "false": False}.get(text.lower(), text)
+
+
+def parse_set(items) -> dict:
+    out = {}
+    for item in items or ():
+        if "=" not in item:
+            raise SystemExit(f"--set {item!r}: write FIELD=VALUE, e.g. rollout_dt=0.02.")
+        k, v = item.split("=", 1)
+        out[k.strip()] = _value(v.strip())
+    return out
+
+
+def run(args) -> Path:
+    out_dir = Path(args.out)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    path = out_dir / f"{args.label}.json"
+    doc = {"meta": {}, "rows": []}
+    if args.resume and path.exists():
+        doc = json.loads(path.read_text())
+    done = {(r["robot"], r["preset"], r["case"], r["seed"]) for r in doc["rows"]}
+    overrides = parse_set(args.set)
+    doc["meta"] = {
+        "machine": f"{platform.machine()} {platform.processor() or ''} {platform.node()}".strip(),
+        "python": platform.python_version(),
+        "overrides": overrides,
+        "samples": args.samples,
+        "quick": args.quick,
+        "started": time.strftime("%Y-%m-%d %H:%M:%S"),
+    }
+    cases, pushes = stress.catalogue(quick=args.quick)
+    if args.groups:
+        keep = set(args.groups.split(","))
+        cases = [c for c in cases if c.group in keep]
+        pushes = pushes if "push" in keep else []
+    for model in args.models:
+        for preset in args.presets:
+            setup = stress.make_setup(model, preset, samples=args.samples, **overrides)
+            todo = [(c, s) for c in list(cases) + list(pushes) for s in range(args.seeds)]
+            for c, seed in todo:
+                if (setup.robot.name, preset, c.name, seed) in done:
+                    continue
+                if isinstance(c, stress.PushCase):
+                    row = stress.run_push(setup, c, seed)
+                    msg = f"impulse {row['impulse']:.2f} N s ({row['fraction']:.0%} of bound)"
+                else:
+                    row = stress.run_case(setup, c, seed)
+                    msg = "ok" if row["success"] else row["reason"]
+                doc["rows"].append(row)
+                write_atomic(path, dumps(doc, indent=1))
+                print(
+                    f"{model:16s} {preset:8s} {c.name:24s} seed {seed}: {msg}  "
+                    f"[{row['wall_s']:.1f} s]",
+                    flush=True,
+                )
+    return path
+
+
+def _median(xs):
+    xs = [x for x in xs if x is not None and math.isfinite(x)]
+    return float(np.median(xs)) if xs else math.nan
+
+
+def table(doc) -> str:
+    rows = doc["rows"]
+    by = defaultdict(list)
+    for r in rows:
+        by[(r["robot"], r["preset"], r["group"], r["case"])].append(r)
+    meta = doc.get("meta", {})
+    lines = [
+        f"Machine: {meta.get('machine', '?')}; controller overrides: "
+        f"{meta.get('overrides') or 'none'}; N = {meta.get('samples', '?')}; "
+        f"{'quick' if meta.get('quick') else 'full'} catalogue.",
+        "",
+        "| model | preset | case | passed | median final error [mm] | failures |",
+        "|---|---|---|---|---|---|",
+    ]
+    pushes = []
+    for (robot, preset, group, case), rs in by.items():
+        if group == "push":
+            pushes.append((robot, preset, case, rs))
+            continue
+        ok = sum(r["success"] for r in rs)
+        err = _median([r["final_error"] for r in rs]) * 1e3
+        if rs[0]["criterion"] == "settle":
+            err = _median([r["dist_closest"] for r in rs]) * 1e3
+        why = "; ".join(sorted({r["reason"] for r in rs if r["reason"]}))[:120]
+        lines.append(f"| {robot} | {preset} | {case} | {ok}/{len(rs)} | {err:.2f} | {why} |")
+    if pushes:
+        lines += [
+            "",
+            "| model | preset | push | recovered impulse [N s] median (min-max) | ankle bound "
+            "[N s] | median fraction | >= 80 % | failed by |",
+            "|---|---|---|---|---|---|---|---|",
+        ]
+        for robot, preset, case, rs in pushes:
+            imp = [r["impulse"] for r in rs]
+            frac = [r["fraction"] for r in rs]
+            cap = " (capped)" if any(r["capped"] for r in rs) else ""
+            why = "; ".join(sorted({r["failure"] for r in rs if r["failure"]}))[:80]
+            lines.append(
+                f"| {robot} | {preset} | {case} | {np.median(imp):.2f} ({min(imp):.2f}-"
+                f"{max(imp):.2f}){cap} | {_median([r['ankle_bound'] for r in rs]):.2f} | "
+                f"{_median(frac):.0%} | {sum(f >= 0.8 for f in frac)}/{len(rs)} | {why} |"
+            )
+    groups = defaultdict(lambda: [0, 0])
+    for r in rows:
+        if r["group"] == "push":
+            g = groups[(r["robot"], r["preset"], "push >= 80 % of bound")]
+            g[0] += r["fraction"] >= 0.8
+        else:
+            g = groups[(r["robot"], r["preset"], r["group"])]
+            g[0] += bool(r["success"])
+        g[1] += 1
+    lines += ["", "| model | preset | group | passed |", "|---|---|---|---|"]
+    for (robot, preset, group), (ok, n) in groups.items():
+        lines.append(f"| {robot} | {preset} | {group} | {ok}/{n} |")
+    return "\n".join(lines) + "\n"
+
+
+def figures(doc, stem: Path) -> list[Path]:
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        print("matplotlib is not installed: no figures (pip install '.[plot]').")
+        return []
+    rows = doc["rows"]
+    written = []
+    combos = sorted({(r["robot"], r["preset"]) for r in rows})
+    rings = [r for r in rows if r["group"] == "rings"]
+    if rings:
+        fig, axes = plt.subplots(1, len(combos), figsize=(4.2 * len(combos), 4.2), squeeze=False)
+        for ax, (robot, preset) in zip(axes[0], combos):
+            pts = defaultdict(list)
+            for r in rings:
+                if (r["robot"], r["preset"]) == (robot, preset):
+                    pts[tuple(r["offset"])].append(r["success"])
+            for g, oks in pts.items():
+                frac = np.mean(oks)
+                ax.scatter(g[0], g[1], s=60, c=[[1 - frac, frac, 0.2]], edgecolors="k")
+            ax.scatter([0], [0], marker="+", c="k", s=80)
+            ax.set_title(f"{robot}, {preset}\n(green: all seeds pass)", fontsize=9)
+            ax.set_xlabel("goal x - stance x [m]")
+            ax.set_ylabel("goal z - stance z [m]")
+            ax.set_aspect("equal")
+        fig.tight_layout()
+        p = stem.with_name(stem.name + "_rings.png")
+        fig.savefig(p, dpi=110)
+        plt.close(fig)
+        written.append(p)
+    pushes = [r for r in rows if r["group"] == "push"]
+    if pushes:
+        names = sorted({r["case"] for r in pushes})
+        fig, ax = plt.subplots(figsize=(7.5, 3.8))
+        width = 0.8 / max(1, len(combos))
+        for i, (robot, preset) in enumerate(combos):
+            med, lo, hi, bound = [], [], [], []
+            for n in names:
+                key = (robot, preset, n)
+                rs = [r for r in pushes if (r["robot"], r["preset"], r["case"]) == key]
+                imp = [r["impulse"] for r in rs] or [math.nan]
+                med.append(np.median(imp))
+                lo.append(np.median(imp) - min(imp))
+                hi.append(max(imp) - np.median(imp))
+                bound.append(_median([r["ankle_bound"] for r in rs]))
+            x = np.arange(len(names)) + i * width
+            ax.bar(x, med, width, yerr=[lo, hi], label=f"{robot}, {preset}", alpha=0.8)
+            ax.scatter(x, bound, marker="_", s=300, c="k")
+        ax.set_xticks(np.arange(len(names)) + 0.4 - width / 2, names, fontsize=8)
+        ax.set_ylabel("impulse [N s]")
+        ax.set_title(
+            "largest recovered push (bars: median, min-max) vs ankle bound (-)", fontsize=9
+        )
+        ax.legend(fontsize=7)
+        fig.tight_layout()
+        p = stem.with_name(stem.name + "_pushes.png")
+        fig.savefig(p, dpi=110)
+        plt.close(fig)
+        written.append(p)
+    return written
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--models", nargs="+", default=["planar_leg", "planar_leg_free"])
+    ap.add_argument("--presets", nargs="+", default=list(stress.PRESETS), choices=stress.PRESETS)
+    ap.add_argument("--seeds", type=int, default=3, help="seeds 0..K-1 per case (default 3)")
+    ap.add_argument("--samples", type=int, default=100, help="MPPI samples N (default 100)")
+    ap.add_argument("--quick", action="store_true", help="fewer rings and model errors")
+    ap.add_argument("--groups", help="only these groups: hold,rings,model,sensing,goals,drift,push")
+    ap.add_argument("--set", action="append", help="FIELD=VALUE of ControllerConfig (repeat)")
+    ap.add_argument("--label", default="robustness", help="the output files' name")
+    ap.add_argument("--out", default="out/robustness", help="output folder")
+    ap.add_argument("--resume", action="store_true", help="skip the cases already in the JSON")
+    ap.add_argument("--report", help="only write the table and figures of this JSON file")
+    args = ap.parse_args(argv)
+    if args.seeds < 1:
+        raise SystemExit(f"--seeds {args.seeds}: give at least 1.")
+    path = Path(args.report) if args.report else run(args)
+    doc = json.loads(path.read_text())
+    stem = path.with_suffix("")
+    text = table(doc)
+    write_atomic(stem.with_suffix(".md"), text)
+    print(text)
+    for p in figures(doc, stem):
+        print(f"wrote {p}")
+    print(f"wrote {path} and {stem.with_suffix('.md')}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
