@@ -619,26 +619,33 @@ def update(
     return new_mean, new_opt_state, w, total
 
 
-def shift(mean: jax.Array, fill: jax.Array | None = None) -> jax.Array:
+def shift(mean: jax.Array, fill: jax.Array | None = None, fraction: float = 1.0) -> jax.Array:
     """Warm start: drops the first control step and appends ``fill`` at the end.
 
     Args:
       mean: ``(T, nu)`` mean control sequence [control units].
       fill: the control appended as the new last step, scalar or ``(nu,)``; ``None``
         repeats the last step of ``mean``.
+      fraction: how far to advance, in steps, in ``(0, 1]``: ``1`` drops the first step;
+        less interpolates linearly between the sequence and its whole shift
+        (:attr:`MPPIConfig.shift_fraction`).
 
     Returns:
-      The shifted ``(T, nu)`` sequence ``[mean[1], ..., mean[T-1], fill]``.
+      The shifted ``(T, nu)`` sequence ``[mean[1], ..., mean[T-1], fill]`` (for
+      ``fraction = f < 1``: ``(1 - f) mean + f`` that).
 
     Raises:
-      ValueError: if ``mean`` is not 2-D or ``fill`` does not broadcast to ``(nu,)``.
+      ValueError: if ``mean`` is not 2-D, ``fill`` does not broadcast to ``(nu,)`` or
+        ``fraction`` is outside ``(0, 1]``.
     """
+    if isinstance(fraction, bool) or not 0 < fraction <= 1:
+        raise ValueError(f"fraction={fraction!r} must be in (0, 1] (1: a whole step).")
     mean = jnp.asarray(mean)
     if mean.ndim != 2:
         raise ValueError(f"mean has shape {mean.shape}; expected (horizon, nu).")
     if fill is not None:
         fill = _float_array("fill", fill, mean.shape[1:], f"a scalar or ({mean.shape[1]},)")
-    return _shift_array(mean, fill)
+    return _shift_array(mean, fill, float(fraction))
 
 
 def step(

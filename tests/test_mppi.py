@@ -327,6 +327,13 @@ def test_init_and_shift_shapes(configs):
     m = np.arange(T * NU, dtype=np.float32).reshape(T, NU)
     np.testing.assert_array_equal(mppi.shift(m), np.concatenate([m[1:], m[-1:]]))
     np.testing.assert_array_equal(mppi.shift(m, np.ones(NU)), np.concatenate([m[1:], [[1] * NU]]))
+    # A step of the sequence lasting 4 calls: a quarter of the way to the whole shift.
+    np.testing.assert_allclose(mppi.shift(m, fraction=0.25), 0.75 * m + 0.25 * mppi.shift(m))
+    np.testing.assert_array_equal(mppi.shift(m, fraction=1.0), mppi.shift(m))
+    with pytest.raises(ValueError, match="fraction=0"):
+        mppi.shift(m, fraction=0)
+    with pytest.raises(ValueError, match="shift_fraction=1.5"):
+        mppi.MPPIConfig(N, T, NU, shift_fraction=1.5)
     with pytest.raises(ValueError, match="step_costs has shape"):
         mppi.weights(cfg, mppi.make_params(cfg), np.zeros((N, T + 1)))
 
