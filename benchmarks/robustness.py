@@ -65,10 +65,14 @@ def run(args) -> Path:
         doc = json.loads(path.read_text())
     done = {(r["robot"], r["preset"], r["case"], r["seed"]) for r in doc["rows"]}
     overrides = parse_set(args.set)
+    weights, settings = parse_set(args.weight), parse_set(args.setting)
     doc["meta"] = {
         "machine": f"{platform.machine()} {platform.processor() or ''} {platform.node()}".strip(),
         "python": platform.python_version(),
         "overrides": overrides,
+        "weights": weights,
+        "settings": settings,
+        "temperature": args.temperature,
         "samples": args.samples,
         "quick": args.quick,
         "started": time.strftime("%Y-%m-%d %H:%M:%S"),
@@ -78,9 +82,25 @@ def run(args) -> Path:
         keep = set(args.groups.split(","))
         cases = [c for c in cases if c.group in keep]
         pushes = pushes if "push" in keep else []
+    if args.cases:
+        pats = [x.strip() for x in args.cases.split(",")]
+
+        def wanted(name):
+            return any(name.startswith(p[:-1]) if p.endswith("*") else name == p for p in pats)
+
+        cases = [c for c in cases if wanted(c.name)]
+        pushes = [p for p in pushes if wanted(p.name)]
     for model in args.models:
         for preset in args.presets:
-            setup = stress.make_setup(model, preset, samples=args.samples, **overrides)
+            setup = stress.make_setup(
+                model,
+                preset,
+                samples=args.samples,
+                weights=weights,
+                settings=settings,
+                temperature=args.temperature,
+                **overrides,
+            )
             todo = [(c, s) for c in list(cases) + list(pushes) for s in range(args.seeds)]
             for c, seed in todo:
                 if (setup.robot.name, preset, c.name, seed) in done:
@@ -114,7 +134,8 @@ def table(doc) -> str:
     meta = doc.get("meta", {})
     lines = [
         f"Machine: {meta.get('machine', '?')}; controller overrides: "
-        f"{meta.get('overrides') or 'none'}; N = {meta.get('samples', '?')}; "
+        f"{meta.get('overrides') or 'none'}; weights {meta.get('weights') or 'default'}; "
+        f"settings {meta.get('settings') or 'default'}; N = {meta.get('samples', '?')}; "
         f"{'quick' if meta.get('quick') else 'full'} catalogue.",
         "",
         "| model | preset | case | passed | median final error [mm] | failures |",
@@ -237,6 +258,10 @@ def main(argv=None) -> int:
     ap.add_argument("--quick", action="store_true", help="fewer rings and model errors")
     ap.add_argument("--groups", help="only these groups: hold,rings,model,sensing,goals,drift,push")
     ap.add_argument("--set", action="append", help="FIELD=VALUE of ControllerConfig (repeat)")
+    ap.add_argument("--weight", action="append", help="NAME=VALUE, a cost weight (repeat)")
+    ap.add_argument("--setting", action="append", help="NAME=VALUE, a cost setting (repeat)")
+    ap.add_argument("--temperature", type=float, help="MPPI's relative temperature")
+    ap.add_argument("--cases", help="only these cases, by name, comma-separated (NAME* a prefix)")
     ap.add_argument("--label", default="robustness", help="the output files' name")
     ap.add_argument("--out", default="out/robustness", help="output folder")
     ap.add_argument("--resume", action="store_true", help="skip the cases already in the JSON")

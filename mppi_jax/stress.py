@@ -96,14 +96,25 @@ class Setup(NamedTuple):
         return self.controller.make_params(goal=goal, **self.params_kw)
 
 
-def make_setup(model: str, preset: str = "defaults", samples: int = 100, **config) -> Setup:
+def make_setup(
+    model: str,
+    preset: str = "defaults",
+    samples: int = 100,
+    *,
+    weights: dict | None = None,
+    settings: dict | None = None,
+    temperature: float | None = None,
+    **config,
+) -> Setup:
     """The robot, goal task and controller of ``preset`` for the shipped ``model``.
 
     ``"defaults"``: the family's (:func:`mppi_jax.robots.build`, cached: the same compiled
     controller as every other user of the defaults); ``"seed"``: the poster's literal
     setting, N = 100, T = 5, sigma = 0.05 of every torque limit, per-step weighting, the
     indicator ZMP cost (the rest as the defaults). ``config`` overrides fields of
-    :class:`mppi_jax.ControllerConfig` (a new controller, compiled on its first tick).
+    :class:`mppi_jax.ControllerConfig` (a new controller, compiled on its first tick);
+    ``weights`` and ``settings`` override the goal task's by name, ``temperature`` MPPI's
+    relative temperature (all traced: no new compile).
 
     Raises:
       ValueError: for an unknown preset.
@@ -126,6 +137,12 @@ def make_setup(model: str, preset: str = "defaults", samples: int = 100, **confi
         cfg = planar_leg.default_config(robot, num_samples=samples, **config)
         ctl = make_controller(robot, task, cfg, sigma=planar_leg.default_sigma(robot))
     params_kw = {"sigma": np.full(robot.nu, SIGMA)} if seed else {}
+    if weights:
+        params_kw["weights"] = dict(weights)
+    if settings:
+        params_kw["settings"] = dict(settings)
+    if temperature is not None:
+        params_kw["temperature"] = float(temperature)
     stance = np.asarray(planar_leg.stance(robot), float)
     return Setup(robot, task, ctl, preset, stance, params_kw)
 
@@ -311,7 +328,12 @@ def judge(log, setup: Setup, goal_abs, criterion: str, *, tol=1e-2, reach_time=4
         reason = "fell"
     elif criterion == "reach":
         t5 = out["time_to_5mm"]
-        reason = None if t5 is not None and t5 <= reach_time else f"{err[-1] * 1e3:.1f} mm off"
+        if t5 is None:
+            reason = f"{err[-1] * 1e3:.1f} mm off at the end"
+        elif t5 > reach_time:
+            reason = f"within 5 mm only from {t5:.2f} s"
+        else:
+            reason = None
     elif criterion == "settle":
         ok = out["dist_closest"] < SETTLE_TOL and speed < SETTLE_SPEED
         reason = (
