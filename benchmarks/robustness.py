@@ -73,6 +73,7 @@ def run(args) -> Path:
         "weights": weights,
         "settings": settings,
         "temperature": args.temperature,
+        "governor": args.governor,
         "samples": args.samples,
         "quick": args.quick,
         "started": time.strftime("%Y-%m-%d %H:%M:%S"),
@@ -99,6 +100,7 @@ def run(args) -> Path:
                 weights=weights,
                 settings=settings,
                 temperature=args.temperature,
+                governor={"on": True, "off": False, None: None}[args.governor],
                 **overrides,
             )
             todo = [(c, s) for c in list(cases) + list(pushes) for s in range(args.seeds)]
@@ -261,6 +263,7 @@ def main(argv=None) -> int:
     ap.add_argument("--weight", action="append", help="NAME=VALUE, a cost weight (repeat)")
     ap.add_argument("--setting", action="append", help="NAME=VALUE, a cost setting (repeat)")
     ap.add_argument("--temperature", type=float, help="MPPI's relative temperature")
+    ap.add_argument("--governor", choices=("on", "off"), help="the reference governor")
     ap.add_argument("--cases", help="only these cases, by name, comma-separated (NAME* a prefix)")
     ap.add_argument("--label", default="robustness", help="the output files' name")
     ap.add_argument("--out", default="out/robustness", help="output folder")

@@ -104,6 +104,7 @@ def make_setup(
     weights: dict | None = None,
     settings: dict | None = None,
     temperature: float | None = None,
+    governor: bool | None = None,
     **config,
 ) -> Setup:
     """The robot, goal task and controller of ``preset`` for the shipped ``model``.
@@ -114,7 +115,8 @@ def make_setup(
     indicator ZMP cost (the rest as the defaults). ``config`` overrides fields of
     :class:`mppi_jax.ControllerConfig` (a new controller, compiled on its first tick);
     ``weights`` and ``settings`` override the goal task's by name, ``temperature`` MPPI's
-    relative temperature (all traced: no new compile).
+    relative temperature (all traced: no new compile); ``governor`` turns the goal task's
+    reference governor on or off (``None``: the family's default).
 
     Raises:
       ValueError: for an unknown preset.
@@ -127,11 +129,11 @@ def make_setup(
     seed = preset == "seed"
     if not config:
         kw = {"horizon": 5, "weighting": "per_step", "zmp": "indicator"} if seed else {}
-        robot, _, ctl = robots.build(model, "reach", samples=samples, **kw)
+        robot, _, ctl = robots.build(model, "reach", samples=samples, governor=governor, **kw)
         task = ctl.task
     else:
         robot = robots.build(model, "reach")[0]
-        task = planar_leg.goal_task(robot, zmp="indicator" if seed else "smooth")
+        task = planar_leg.goal_task(robot, zmp="indicator" if seed else "smooth", governor=governor)
         if seed:
             config = {"horizon": 5, "weighting": "per_step", **config}
         cfg = planar_leg.default_config(robot, num_samples=samples, **config)

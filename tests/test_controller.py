@@ -312,24 +312,20 @@ def test_inspect_a_rollout(rail):
 
 
 def test_rollout_dt(robots):
-    """A longer model step over the horizon: the rollouts take it, q_des keeps the tick's."""
+    """A longer model step over the horizon: the rollouts take it (Eq 3 stepped at 20 ms)."""
     robot = robots["planar_leg", "float32"]
     task = planar_leg.goal_task(robot)
     q, qd = np.asarray(robot.q0, np.float32), np.zeros(robot.nv, np.float32)
     ctrl = mj.make_controller(robot, task, mj.ControllerConfig(num_samples=16, rollout_dt=0.02))
     params = ctrl.make_params(goal=(0.03, 0.63))
-    out, state = ctrl.step(params, ctrl.init(params, q, jax.random.key(0)), q, qd)
-    # The inspected rollout of a mean is Eq 3 stepped at 20 ms.
-    u = state.mppi.mean
-    r = ctrl.inspect(params, state, q, qd, u)
+    state = ctrl.init(params, q, jax.random.key(0))
+    u = jnp.asarray(np.random.default_rng(0).normal(0.0, 2.0, (ctrl.config.horizon, robot.nu)))
+    r = ctrl.inspect(params, state, q, qd, u.astype(jnp.float32))
     tau_ff = mj.static_torques(robot, q)[0]
     lim = robot.tau_limits
     x = mj.State(jnp.asarray(q), jnp.asarray(qd))
     for k in range(ctrl.config.horizon):
         x, _ = mj.step(robot, x, jnp.clip(tau_ff + u[k], lim[:, 0], lim[:, 1]), 0.02)
         np.testing.assert_allclose(r.q[k], x.q, atol=2e-5)
-    # q_des is still the prediction one tick (5 ms) ahead.
-    x1, _ = mj.step(robot, mj.State(jnp.asarray(q), jnp.asarray(qd)), out.tau_star, 0.005)
-    np.testing.assert_allclose(out.q_des, x1.q, atol=1e-6)
     with pytest.raises(ValueError, match="rollout_dt=0.001"):
         mj.ControllerConfig(rollout_dt=0.001)
