@@ -74,6 +74,7 @@ def run(args) -> Path:
         "settings": settings,
         "temperature": args.temperature,
         "governor": args.governor,
+        "sigma_scale": args.sigma_scale,
         "samples": args.samples,
         "quick": args.quick,
         "started": time.strftime("%Y-%m-%d %H:%M:%S"),
@@ -101,6 +102,7 @@ def run(args) -> Path:
                 settings=settings,
                 temperature=args.temperature,
                 governor={"on": True, "off": False, None: None}[args.governor],
+                sigma_scale=args.sigma_scale,
                 **overrides,
             )
             todo = [(c, s) for c in list(cases) + list(pushes) for s in range(args.seeds)]
@@ -186,6 +188,49 @@ def table(doc) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _groups(doc) -> dict:
+    out = defaultdict(lambda: [0, 0])
+    for r in doc["rows"]:
+        if r["group"] == "push":
+            g = out[(r["robot"], r["preset"], "push >= 80 % of bound")]
+            g[0] += r["fraction"] >= 0.8
+        else:
+            g = out[(r["robot"], r["preset"], r["group"])]
+            g[0] += bool(r["success"])
+        g[1] += 1
+    return out
+
+
+def _falls(doc) -> dict:
+    out = defaultdict(int)
+    for r in doc["rows"]:
+        if r["group"] != "push" and r["reason"] in ("contact lost", "fell"):
+            out[(r["robot"], r["preset"])] += 1
+    return out
+
+
+def compare(docs: dict) -> str:
+    """A table of the groups' pass counts, one column per labelled run."""
+    labels = list(docs)
+    groups = {k: _groups(d) for k, d in docs.items()}
+    falls = {k: _falls(d) for k, d in docs.items()}
+    keys = []
+    for g in groups.values():
+        keys += [k for k in g if k not in keys]
+    head = "| model | preset | group | " + " | ".join(labels) + " |"
+    lines = [head, "|---|---|---|" + "---|" * len(labels)]
+    for key in keys:
+        cells = []
+        for lab in labels:
+            ok, n = groups[lab].get(key, (0, 0))
+            cells.append(f"{ok}/{n}" if n else "")
+        lines.append(f"| {key[0]} | {key[1]} | {key[2]} | " + " | ".join(cells) + " |")
+    for combo in sorted({k[:2] for k in keys}):
+        cells = [str(falls[lab].get(combo, 0)) for lab in labels]
+        lines.append(f"| {combo[0]} | {combo[1]} | falls (episodes) | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
 def figures(doc, stem: Path) -> list[Path]:
     try:
         import matplotlib
@@ -264,14 +309,25 @@ def main(argv=None) -> int:
     ap.add_argument("--setting", action="append", help="NAME=VALUE, a cost setting (repeat)")
     ap.add_argument("--temperature", type=float, help="MPPI's relative temperature")
     ap.add_argument("--governor", choices=("on", "off"), help="the reference governor")
+    ap.add_argument("--sigma-scale", type=float, default=1.0, help="multiplies the noise")
     ap.add_argument("--cases", help="only these cases, by name, comma-separated (NAME* a prefix)")
     ap.add_argument("--label", default="robustness", help="the output files' name")
     ap.add_argument("--out", default="out/robustness", help="output folder")
     ap.add_argument("--resume", action="store_true", help="skip the cases already in the JSON")
     ap.add_argument("--report", help="only write the table and figures of this JSON file")
+    ap.add_argument(
+        "--compare", nargs="+", metavar="LABEL=FILE", help="print the groups of runs side by side"
+    )
     args = ap.parse_args(argv)
     if args.seeds < 1:
         raise SystemExit(f"--seeds {args.seeds}: give at least 1.")
+    if args.compare:
+        docs = {}
+        for item in args.compare:
+            label, _, f = item.partition("=")
+            docs[label] = json.loads(Path(f or label).read_text())
+        print(compare(docs))
+        return 0
     path = Path(args.report) if args.report else run(args)
     doc = json.loads(path.read_text())
     stem = path.with_suffix("")

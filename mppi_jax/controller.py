@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import math
 import warnings
 from typing import Any, NamedTuple
 
@@ -90,8 +91,10 @@ class ControllerConfig:
         behind ``q_des``.
       rollout_dt: the model step of the rollouts [s], at least ``dt`` (``None``: ``dt``, the
         seed's). A longer step looks further ahead at the same cost per tick (``T`` steps
-        cover ``T x rollout_dt``); each step's correction is held over it, and the warm
-        start advances the sequence by ``dt / rollout_dt`` of a step per tick.
+        cover ``T x rollout_dt``); each step's correction is held over it, the warm start
+        advances the sequence by ``dt / rollout_dt`` of a step per tick, and the sampling
+        noise of a step is ``sigma x sqrt(dt / rollout_dt)``: the same white torque noise
+        per control period, averaged over the longer step (``sigma`` keeps its meaning).
       weighting: ``"trajectory"`` (one weight per sample from its whole cost) or
         ``"per_step"`` (the poster's Eq 1 literally).
       joint_stops: how joints resting on a stop at the start of a tick (within
@@ -286,6 +289,7 @@ def make_controller(
     on_gpu = jax.default_backend() == "gpu"
     T, dt = config.horizon, float(config.dt)
     step_dt = dt if config.rollout_dt is None else float(config.rollout_dt)
+    knot_scale = math.sqrt(dt / step_dt)
     horizon = Horizon(steps=T, dt=dt, step=step_dt)
     mcfg = mppi.MPPIConfig(
         num_samples=config.num_samples,
@@ -481,7 +485,9 @@ def make_controller(
         )
         ok, x0, ref, task_state, tau_ff, frames, held, side = parts
         mp = mppi.MPPIParams(
-            sigma=params.sigma * jnp.asarray(tau_max, x0.q.dtype),
+            # The noise of a step held over rollout_dt: the same white torque noise averaged
+            # over k = rollout_dt / dt control periods has 1 / sqrt(k) of its std.
+            sigma=params.sigma * jnp.asarray(tau_max * knot_scale, x0.q.dtype),
             temperature=params.temperature,
             control_cost=jnp.zeros((), x0.q.dtype),
             u_min=u_min,

@@ -712,8 +712,8 @@ def step(
             ),
             opt_state,
         )
-    new_mean = _shift_array(new_mean, None, config.shift_fraction)
-    new_state = MPPIState(mean=new_mean, key=key, opt_state=opt_state)
+    shifted = _shift_array(new_mean, None, config.shift_fraction)
+    new_state = MPPIState(mean=shifted, key=key, opt_state=opt_state)
 
     finite = jnp.isfinite(total)
     n_finite = jnp.sum(finite)

@@ -105,31 +105,35 @@ def make_setup(
     settings: dict | None = None,
     temperature: float | None = None,
     governor: bool | None = None,
+    sigma_scale: float = 1.0,
     **config,
 ) -> Setup:
     """The robot, goal task and controller of ``preset`` for the shipped ``model``.
 
     ``"defaults"``: the family's (:func:`mppi_jax.robots.build`, cached: the same compiled
-    controller as every other user of the defaults); ``"seed"``: the poster's literal
-    setting, N = 100, T = 5, sigma = 0.05 of every torque limit, per-step weighting, the
-    indicator ZMP cost (the rest as the defaults). ``config`` overrides fields of
-    :class:`mppi_jax.ControllerConfig` (a new controller, compiled on its first tick);
-    ``weights`` and ``settings`` override the goal task's by name, ``temperature`` MPPI's
-    relative temperature (all traced: no new compile); ``governor`` turns the goal task's
+    controller as every other user of the defaults). ``"seed"``: the poster's literal
+    setting, N = 100, T = 5, one model step a tick, sigma = 0.05 of every torque limit,
+    per-step weighting, the indicator ZMP cost (the rest as the defaults).
+
+    ``config`` overrides fields of :class:`mppi_jax.ControllerConfig` (a new controller,
+    compiled on its first tick). Traced, no new compile: ``weights`` and ``settings``
+    override the goal task's by name, ``temperature`` MPPI's relative temperature, and
+    ``sigma_scale`` multiplies the preset's noise. ``governor`` turns the goal task's
     reference governor on or off (``None``: the family's default).
 
     Raises:
       ValueError: for an unknown preset.
     """
     from mppi_jax import robots
-    from mppi_jax.controller import SIGMA, make_controller
+    from mppi_jax.controller import SIGMA, ControllerConfig, make_controller
 
     if preset not in PRESETS:
         raise ValueError(f"preset={preset!r}: choose one of {list(PRESETS)}.")
     seed = preset == "seed"
+    if seed:  # one model step a tick, as the poster: no longer lookahead
+        config = {"rollout_dt": ControllerConfig.dt, **config}
     if not config:
-        kw = {"horizon": 5, "weighting": "per_step", "zmp": "indicator"} if seed else {}
-        robot, _, ctl = robots.build(model, "reach", samples=samples, governor=governor, **kw)
+        robot, _, ctl = robots.build(model, "reach", samples=samples, governor=governor)
         task = ctl.task
     else:
         robot = robots.build(model, "reach")[0]
@@ -137,8 +141,15 @@ def make_setup(
         if seed:
             config = {"horizon": 5, "weighting": "per_step", **config}
         cfg = planar_leg.default_config(robot, num_samples=samples, **config)
-        ctl = make_controller(robot, task, cfg, sigma=planar_leg.default_sigma(robot))
-    params_kw = {"sigma": np.full(robot.nu, SIGMA)} if seed else {}
+        ctl = make_controller(
+            robot,
+            task,
+            cfg,
+            sigma=planar_leg.default_sigma(robot),
+            temperature=planar_leg.default_temperature(robot),
+        )
+    sigma = np.full(robot.nu, SIGMA) if seed else np.asarray(planar_leg.default_sigma(robot))
+    params_kw = {"sigma": sigma * sigma_scale} if seed or sigma_scale != 1.0 else {}
     if weights:
         params_kw["weights"] = dict(weights)
     if settings:

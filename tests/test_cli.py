@@ -574,7 +574,8 @@ def test_weights_lists_every_name_with_the_models_default(model, capsys):
     assert lines["capture"][0] == ("5000" if free else "1000")
     assert lines["max_speed_x"][0] == ("0.025" if free else "inf")
     assert "sigma 0.015 0.05 0.05" in out if free else "sigma 0.05 0.05 0.05" in out
-    assert f"T={6 if free else 5}" in out and f"governor {'off' if free else 'on'}" in out
+    assert f"T={6 if free else 5} steps of {20 if free else 5} ms" in out
+    assert f"lambda {0.1 if free else 0.5}," in out and "governor on" in out
     # The tracking task has no governor.
     rc, out, _ = _cli(["weights", "--model", model, "--task", "track"], capsys)
     assert rc == 0 and "capture" in out and "governor" not in out and "com_margin" not in out

@@ -48,12 +48,13 @@ def reach(request):
     return _mujoco_episode(request.param, "reach", 3.0)
 
 
-def _check_task1(robot, log, s):
+def _check_task1(robot, log, s, goal):
     assert s["criteria"] == "reach" and s["success"], s
     assert not s["any_nan"] and s["all_ok"]
     assert s["time_to_5mm"] is not None and s["time_to_5mm"] <= 3.0, s
-    goal = log.reference[0]  # inside the workspace: the reference is the goal
-    err = np.linalg.norm(log.position - goal, axis=1)[log.t >= s["time_to_5mm"]]
+    # Inside the workspace the governor's reference converges to the goal within a few ticks.
+    np.testing.assert_allclose(log.reference[-1], goal, atol=1e-5)
+    err = np.linalg.norm(log.position - np.asarray(goal), axis=1)[log.t >= s["time_to_5mm"]]
     assert np.all(err < 5e-3)  # and stays
     assert np.all(log.normal_force > 0) and np.all(log.n_contacts > 0)
     assert s["total_slip"] < 1e-3, s
@@ -62,8 +63,8 @@ def _check_task1(robot, log, s):
 
 
 def test_task1_reach(reach):
-    robot, _, _, log, s = reach
-    _check_task1(robot, log, s)
+    robot, _, params, log, s = reach
+    _check_task1(robot, log, s, params.task.goal)
 
 
 def test_fixed_seed_is_repeatable(reach):
@@ -116,11 +117,11 @@ def test_task2_goal_above_rail_leg():
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_task2_goal_above_free_leg(seed):
-    """The free-pitch leg rises onto its knee stop with the torso upright and balances there
+    """The free-pitch leg rises towards its knee stop with the torso upright and balances there
     (an inverted pendulum on the ankle); before the balance-aware cost terms it fell back.
-    Three seeds: with the reference governor on (its target keeps the knee off its stop),
-    seeds 1 and 2 fell, which seed 0 alone did not show; the governor is off by default on
-    this leg."""
+    Three seeds: with the reference governor on and the earlier 30 ms lookahead, seeds 1
+    and 2 fell, which seed 0 alone did not show; with the model-derived lookahead
+    (``docs/robustness.md``) the governor is on by default here too."""
     _check_task2("planar_leg_free", "unreachable-up", seed)
 
 
@@ -179,7 +180,7 @@ def test_mjx_plant_agrees(mjx_tasks):
         _, _, _, ref, _ = _mujoco_episode(name, task, duration)
         s = sim.summarize(mjx_log, robot, controller.task, params[i].task)
         if task == "reach":
-            _check_task1(robot, mjx_log, s)
+            _check_task1(robot, mjx_log, s, params[i].task.goal)
         else:
             _task2_criteria(robot, mjx_log, s, TASK2[name, task][1])
         gap = np.linalg.norm(mjx_log.position[-1] - ref.position[-1])

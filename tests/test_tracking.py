@@ -96,10 +96,10 @@ def test_tracking_closed_loop(name, task):
     assert s["criteria"] == "track" and s["success"], s
     assert s["track_rms"] < tracking.TRACK_RMS_TOL and s["track_max"] < tracking.TRACK_MAX_TOL
     assert s["contact_kept"] and s["total_slip"] < 1e-3 and s["zmp_inside"] and s["all_ok"]
-    # The logged reference is the path one control period ahead of each tick (but at a step,
+    # The logged reference is the path one rollout step ahead of each tick (but at a step,
     # where float32 rounding of the time decides the side).
     host = tracking.PathParams(*(np.asarray(x, float) for x in params.task.path))
-    t_ahead = log.t + controller.config.dt
+    t_ahead = log.t + (controller.config.rollout_dt or controller.config.dt)
     ahead, _ = tracking.path_at(host, t_ahead)
     clear = np.min(np.abs(t_ahead[:, None] - host.times[None, :]), axis=1) > 1e-4
     np.testing.assert_allclose(log.reference[clear, :2], ahead[clear], atol=1e-5)

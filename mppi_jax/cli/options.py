@@ -105,8 +105,9 @@ def add_shared(p, models, many: bool) -> None:
     p.add_argument(
         "--temperature",
         type=positive(float),
-        default=one(None if not many else 0.5),
-        help="MPPI lambda, relative to the spread of the sample costs [0.5]",
+        default=one(None),
+        help="MPPI lambda, relative to the spread of the sample costs [the model's: 0.5; "
+        "0.1 on the free-pitch leg]",
         **n,
     )
     for flag, what in (("--kp", "Eq 4 Kp [30,30,15]"), ("--kd", "Eq 4 Kd [1,1,0.5]")):

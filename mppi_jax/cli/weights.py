@@ -31,7 +31,6 @@ def weights_table(model: str, kind: str = "goal") -> str:
     Raises:
       ValueError: for an unknown model or kind.
     """
-    from mppi_jax.controller import TEMPERATURE, ControllerConfig
     from mppi_jax.plant import make_plant_params
     from mppi_jax.robot import MODELS, load_robot
     from mppi_jax.robots import family_of
@@ -53,11 +52,14 @@ def weights_table(model: str, kind: str = "goal") -> str:
         return " ".join(_value(v) for v in a)
 
     sigma = joined(fam.default_sigma(robot))
+    cfg = defaults.default_config(robot)
+    step = cfg.dt if cfg.rollout_dt is None else cfg.rollout_dt
+    lam = defaults.default_temperature(robot)
     lines = [
         f"mppi-leg weights: {model}, {kind} task: the defaults (--weight NAME=V, --setting "
         "NAME=V override them by name)",
-        f"controller: N={ControllerConfig().num_samples}, T={fam.default_horizon(robot)}, "
-        f"sigma {sigma} of the torque limits (--sigma scales them), lambda {TEMPERATURE:g}, "
+        f"controller: N={cfg.num_samples}, T={cfg.horizon} steps of {step * 1e3:g} ms, "
+        f"sigma {sigma} of the torque limits (--sigma scales them), lambda {lam:g}, "
         f"Kp {joined(gains.kp)}, Kd {joined(gains.kd)}"
         + (f", governor {'on' if governor else 'off'}" if kind == "goal" else ""),
     ]

@@ -126,6 +126,12 @@ CONFIG_KEYS = tuple(f.name for f in dataclasses.fields(EpisodeConfig) if f.name 
 
 
 @functools.lru_cache(maxsize=8)
+def _default_temperature(robot: Robot, fam) -> float:
+    """The family's default temperature for ``robot`` (:data:`TEMPERATURE` if it has none)."""
+    get = getattr(fam, "default_temperature", None)
+    return TEMPERATURE if get is None else get(robot)
+
+
 def model_info(model: str) -> tuple[Robot, ModuleType]:
     """The robot of a shipped model and its family (cached).
 
@@ -277,7 +283,7 @@ _DEFAULTS = {
     "samples": 100,
     "horizon": None,
     "sigma": 1.0,
-    "temperature": TEMPERATURE,
+    "temperature": None,
     "kp": None,
     "kd": None,
     "weights": {},
@@ -351,7 +357,11 @@ def _make_config(index: int, d: dict) -> EpisodeConfig:
         samples=samples,
         horizon=horizon,
         sigma=1.0 if d["sigma"] is None else _positive_float("sigma", d["sigma"]),
-        temperature=_positive_float("temperature", d["temperature"]),
+        temperature=(
+            float(_default_temperature(robot, fam))
+            if d["temperature"] is None
+            else _positive_float("temperature", d["temperature"])
+        ),
         kp=tuple(float(x) for x in plant.kp),
         kd=tuple(float(x) for x in plant.kd),
         weights=_overrides("cost weight", d["weights"], tuple(WEIGHTS), "{'goal': 2e4}"),
@@ -398,7 +408,7 @@ def grid(
     samples: Sequence[int] = (100,),
     horizon: Sequence[int | None] = (None,),
     sigma: Sequence[float | None] = (1.0,),
-    temperature: Sequence[float] = (TEMPERATURE,),
+    temperature: Sequence[float | None] = (None,),
     kp: Sequence = (None,),
     kd: Sequence = (None,),
     weights: Sequence[dict] = ({},),
@@ -422,7 +432,7 @@ def grid(
       horizon: MPPI T values (positive integers; ``None``: the model's default).
       sigma: noise scales (> 0) of the model's per-joint default noise: 1.0 (or
         ``None``) is the defaults, 0.5 half of them on every joint.
-      temperature: MPPI lambda values (> 0).
+      temperature: MPPI lambda values (> 0; ``None``: the model's default).
       kp: Kp values, each a number or one per actuator (>= 0; ``None``: ``plant.KP``).
       kd: Kd values, as ``kp`` (``None``: ``plant.KD``).
       weights: dicts of overrides of the task's cost weights (``{}``: the defaults).

@@ -32,8 +32,10 @@ from mppi_jax.robots.planar_leg.defaults import (
     default_config,
     default_governor,
     default_horizon,
+    default_rollout_dt,
     default_settings,
     default_sigma,
+    default_temperature,
     default_weights,
 )
 from mppi_jax.robots.planar_leg.reach import SUPPORT_MARGIN, closest_reachable, static_feasible
@@ -56,6 +58,8 @@ __all__ = [
     "default_config",
     "default_governor",
     "default_horizon",
+    "default_rollout_dt",
+    "default_temperature",
     "default_settings",
     "default_sigma",
     "default_weights",
@@ -107,9 +111,13 @@ def make_task(robot: Robot, kind: str = "goal", **options) -> Task:
 def make_controller(robot: Robot, task: Task, **config) -> Controller:
     """:func:`mppi_jax.make_controller` with the family's defaults for ``robot``.
 
-    Its horizon (:func:`default_config`; ``config`` overrides any field) and its noise
-    (:func:`default_sigma`).
+    Its horizon and rollout step (:func:`default_config`; ``config`` overrides any field),
+    its noise (:func:`default_sigma`) and its temperature (:func:`default_temperature`).
     """
     return _make_controller(
-        robot, task, default_config(robot, **config), sigma=default_sigma(robot)
+        robot,
+        task,
+        default_config(robot, **config),
+        sigma=default_sigma(robot),
+        temperature=default_temperature(robot),
     )

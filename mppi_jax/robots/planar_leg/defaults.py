@@ -1,25 +1,39 @@
 """The defaults of the planar-leg family, per model, in one place.
 
 Where the base pitch is held (the rail leg, the poster's system) they are the seed's:
-N = 100, T = 5, sigma = 0.05 of each torque limit. On a free-pitch base the leg balances on
-its foot, and four values differ: the horizon, the hip's noise, the capture-point weight and
-a cap on the horizontal goal-seeking speed. Why each, and the search that chose them, is in
-``docs/tuning.md``; the free-pitch values are the edge of a working range found seed by seed,
-not derived from the model.
+N = 100, T = 5, sigma = 0.05 of each torque limit, one model step per tick. On a free-pitch
+base the leg balances on its foot:
+
+- **the lookahead is derived from the model**: the rollouts step :func:`default_rollout_dt`
+  so that the horizon covers half the time constant ``1 / omega = sqrt(z_com / g)`` of the
+  linear inverted pendulum at the stance (a fall develops on that scale; 6 steps of 5 ms
+  did not see it): 6 steps of 20 ms on the shipped leg, at the cost of 6 steps per tick as
+  before; the controller scales the noise of a longer step by ``sqrt(dt / rollout_dt)``;
+- the reference governor is on (the target is a holdable point);
+- MPPI's relative temperature is 0.1 (:data:`TEMPERATURE_FREE_BASE`), measured, not derived;
+- the hip's noise, the capture-point weight and the horizontal speed cap are the earlier
+  search's (``docs/tuning.md``), kept.
+
+``docs/robustness.md`` has what the stress catalogue measured before and after.
 """
 
 from __future__ import annotations
 
+import math
+
+import mujoco
 import numpy as np
 
-from mppi_jax.controller import SIGMA, ControllerConfig
+from mppi_jax.controller import SIGMA, TEMPERATURE, ControllerConfig
 from mppi_jax.robot import Robot
 from mppi_jax.robots.planar_leg.base import planar_base
 
 __all__ = [
     "HORIZON",
     "HORIZON_FREE_BASE",
+    "LOOKAHEAD",
     "SIGMA_FREE_BASE_JOINT",
+    "TEMPERATURE_FREE_BASE",
     "WEIGHTS",
     "WEIGHT_DOCS",
     "SETTINGS",
@@ -30,6 +44,8 @@ __all__ = [
     "default_weights",
     "default_settings",
     "default_governor",
+    "default_rollout_dt",
+    "default_temperature",
     "default_config",
 ]
 
@@ -38,6 +54,17 @@ HORIZON = 5
 #: The horizon [steps] on a free-pitch base (30 ms): braking the centre of mass before the
 #: sole's edge takes longer than 25 ms to pay off in the cost (``docs/tuning.md``).
 HORIZON_FREE_BASE = 6
+#: On a free-pitch base, the horizon covers this fraction of the time constant
+#: ``sqrt(z_com / g)`` of the linear inverted pendulum at the stance (``docs/robustness.md``:
+#: a whole one, 40 ms steps on the shipped leg, also kept every run on its feet but came
+#: to the goals more slowly).
+LOOKAHEAD = 0.5
+#: MPPI's relative temperature on a free-pitch base (``docs/robustness.md``: at the
+#: default 0.5 the goal above settled 9 to 12 mm from its point, at 0.1 6 to 9 mm; the
+#: effective sample size is about 10 % of N instead of 45 %). The rail leg keeps
+#: :data:`mppi_jax.controller.TEMPERATURE`: at 0.1 its foot slipped 4.6 mm on the goal far
+#: ahead in one of three seeds.
+TEMPERATURE_FREE_BASE = 0.1
 #: On a free-pitch base, the noise of the joint that carries the base (the hip), as a
 #: fraction of its torque limit: its torque swings the light torso, hinged at its centre of
 #: mass, directly, and at 0.05 its noise would rank the samples instead of what the knee and
@@ -182,18 +209,64 @@ def default_settings(robot: Robot) -> dict:
 
 
 def default_governor(robot: Robot) -> bool:
-    """Whether the reference governor is on by default: where the base pitch is held.
+    """Whether the reference governor is on by default: on every planar leg.
 
-    On a free-pitch base it broke the goal above the leg (``docs/tuning.md``).
+    (With the free-pitch leg's earlier 30 ms lookahead it broke the goal above there:
+    ``docs/tuning.md``; with the derived lookahead it holds, ``docs/robustness.md``.)
     """
-    return not planar_base(robot).free_pitch
+    return True
+
+
+def default_temperature(robot: Robot) -> float:
+    """MPPI's default relative temperature for ``robot``.
+
+    :data:`TEMPERATURE_FREE_BASE` on a free-pitch base, else
+    :data:`mppi_jax.controller.TEMPERATURE`.
+    """
+    return TEMPERATURE_FREE_BASE if planar_base(robot).free_pitch else TEMPERATURE
+
+
+def pendulum_time(robot: Robot) -> float:
+    """The time constant ``sqrt(h / g)`` [s] of the linear inverted pendulum at the stance.
+
+    ``h``: the height of the whole robot's centre of mass above its contact site, from
+    MuJoCo C at the stance keyframe; ``g`` the model's gravity.
+    """
+    m = robot.mj_model
+    d = mujoco.MjData(m)
+    d.qpos[:] = robot.q0
+    mujoco.mj_forward(m, d)
+    mass = float(np.sum(m.body_mass))
+    com = np.sum(m.body_mass[:, None] * d.xipos, axis=0) / mass
+    h = float(com[2] - d.site_xpos[robot.contact_sites[0]][2])
+    return math.sqrt(max(h, 1e-6) / float(np.linalg.norm(m.opt.gravity)))
+
+
+def default_rollout_dt(robot: Robot, horizon: int | None = None, dt: float = 0.005):
+    """The rollouts' model step [s]: ``None`` (the tick, ``dt``) where the base pitch is held.
+
+    On a free-pitch base the smallest whole number of ticks per step for which ``horizon``
+    steps cover :data:`LOOKAHEAD` of :func:`pendulum_time` (20 ms for 6 steps on the shipped
+    leg: 0.5 x 0.237 s / 6 = 19.8 ms).
+    """
+    if not planar_base(robot).free_pitch:
+        return None
+    T = default_horizon(robot) if horizon is None else int(horizon)
+    ticks = max(1, math.ceil(LOOKAHEAD * pendulum_time(robot) / (T * dt) - 1e-9))
+    return ticks * dt if ticks > 1 else None
 
 
 def default_config(robot: Robot, **overrides) -> ControllerConfig:
-    """The family's :class:`mppi_jax.ControllerConfig` for ``robot`` (its horizon).
+    """The family's :class:`mppi_jax.ControllerConfig` for ``robot``.
 
-    ``overrides`` set any field (``horizon=None`` keeps the default).
+    Its horizon (:func:`default_horizon`) and rollout step (:func:`default_rollout_dt`, for
+    that horizon and ``dt``); ``overrides`` set any field (``horizon=None`` and
+    ``rollout_dt=None`` keep the defaults; pass ``rollout_dt=dt`` for one model step a
+    tick).
     """
     if overrides.get("horizon") is None:
         overrides["horizon"] = default_horizon(robot)
+    if overrides.get("rollout_dt") is None:
+        dt = overrides.get("dt", ControllerConfig.dt)
+        overrides["rollout_dt"] = default_rollout_dt(robot, overrides["horizon"], dt)
     return ControllerConfig(**overrides)
