@@ -436,3 +436,20 @@ def test_step_with_sgd1_equals_plain_and_momentum_state_is_shifted():
     assert np.abs(unshifted).max() > 0
     np.testing.assert_array_equal(trace, mppi.shift(unshifted))
     np.testing.assert_array_equal(out["momentum"][1].mean, out["momentum_unshifted"][1].mean)
+
+
+def test_fractional_shift_keeps_the_command():
+    """With ``shift_fraction`` < 1 the command is still the updated mean's first step and
+    only the carried mean is advanced (by interpolation)."""
+    cfg = mppi.MPPIConfig(N, T, NU, "trajectory", shift_fraction=0.25)
+    params = mppi.make_params(cfg, sigma=0.5)
+    mean = np.linspace(-1, 1, T * NU, dtype=np.float32).reshape(T, NU)
+    state = mppi.init(cfg, mean, KEY(3))
+    action, new_state, info = J_STEP(cfg, params, state, quadratic_rollout, jnp.float32(0.3))
+    eps, _ = mppi.sample(cfg, params, state.mean, jax.random.split(state.key)[1])
+    costs, _ = jax.vmap(quadratic_rollout, in_axes=(None, 0))(jnp.float32(0.3), mean + eps)
+    updated, *_ = mppi.update(cfg, params, state, eps, costs)
+    np.testing.assert_allclose(action, updated[0], rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(
+        new_state.mean, mppi.shift(updated, fraction=0.25), rtol=1e-5, atol=1e-6
+    )
