@@ -226,7 +226,8 @@ def compare(docs: dict) -> str:
             cells.append(f"{ok}/{n}" if n else "")
         lines.append(f"| {key[0]} | {key[1]} | {key[2]} | " + " | ".join(cells) + " |")
     for combo in sorted({k[:2] for k in keys}):
-        cells = [str(falls[lab].get(combo, 0)) for lab in labels]
+        has = {lab: any(k[:2] == combo for k in groups[lab]) for lab in labels}
+        cells = [str(falls[lab].get(combo, 0)) if has[lab] else "" for lab in labels]
         lines.append(f"| {combo[0]} | {combo[1]} | falls (episodes) | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 

@@ -267,7 +267,8 @@ def catalogue(quick: bool = False) -> tuple[list[Case], list[PushCase]]:
             reach_time=6.0,
         )
     )
-    cases.append(Case("hold 60 s", "drift", (0.0, 0.0), 20.0 if quick else 60.0, "drift"))
+    hold = 20.0 if quick else 60.0
+    cases.append(Case(f"hold {hold:g} s", "drift", (0.0, 0.0), hold, "drift"))
     pushes = [
         PushCase("push hold fwd", "hold", +1.0, 1.0, (0.0, 0.0)),
         PushCase("push hold back", "hold", -1.0, 1.0, (0.0, 0.0)),
