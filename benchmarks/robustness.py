@@ -173,15 +173,7 @@ def table(doc) -> str:
                 f"{max(imp):.2f}){cap} | {_median([r['ankle_bound'] for r in rs]):.2f} | "
                 f"{_median(frac):.0%} | {sum(f >= 0.8 for f in frac)}/{len(rs)} | {why} |"
             )
-    groups = defaultdict(lambda: [0, 0])
-    for r in rows:
-        if r["group"] == "push":
-            g = groups[(r["robot"], r["preset"], "push >= 80 % of bound")]
-            g[0] += r["fraction"] >= 0.8
-        else:
-            g = groups[(r["robot"], r["preset"], r["group"])]
-            g[0] += bool(r["success"])
-        g[1] += 1
+    groups = _groups(doc)
     lines += ["", "| model | preset | group | passed |", "|---|---|---|---|"]
     for (robot, preset, group), (ok, n) in groups.items():
         lines.append(f"| {robot} | {preset} | {group} | {ok}/{n} |")

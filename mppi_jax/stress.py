@@ -284,18 +284,16 @@ def ankle_bound(robot: Robot, q) -> tuple[float, float]:
     The linear inverted pendulum: an impulse ``J`` moves the capture point ``x + v / omega``
     by ``J / (m omega)``, ``omega = sqrt(g / z_com)``; the CoP can push it back only while
     it stays over the sole, so ``J <= m omega d`` with ``d`` the CoM's horizontal distance
-    to the toe (forward) or the heel (backward). Mass, CoM and sole from MuJoCo C at ``q``.
+    to the toe (forward) or the heel (backward). Mass, CoM and ``omega`` from
+    :func:`mppi_jax.robots.planar_leg.defaults.pendulum`, the sole from MuJoCo C at ``q``.
     """
+    mass, com, omega = planar_leg.defaults.pendulum(robot, q)
     m = robot.mj_model
     d = mujoco.MjData(m)
     d.qpos[:] = np.asarray(q, float)
-    mujoco.mj_forward(m, d)
-    mass = float(np.sum(m.body_mass))
-    com = np.sum(m.body_mass[:, None] * d.xipos, axis=0) / mass
+    mujoco.mj_kinematics(m, d)
     sid = int(robot.contact_sites[0])
     pts = sole_points(robot, d.site_xpos[sid], d.site_xmat[sid])
-    g = float(np.linalg.norm(m.opt.gravity))
-    omega = math.sqrt(g / (com[2] - pts[:, 2].mean()))
     return (
         mass * omega * float(pts[:, 0].max() - com[0]),
         mass * omega * float(com[0] - pts[:, 0].min()),

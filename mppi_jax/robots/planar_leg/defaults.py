@@ -226,20 +226,26 @@ def default_temperature(robot: Robot) -> float:
     return TEMPERATURE_FREE_BASE if planar_base(robot).free_pitch else TEMPERATURE
 
 
-def pendulum_time(robot: Robot) -> float:
-    """The time constant ``sqrt(h / g)`` [s] of the linear inverted pendulum at the stance.
+def pendulum(robot: Robot, q=None) -> tuple[float, np.ndarray, float]:
+    """The linear inverted pendulum of ``robot`` at ``q`` (default its stance keyframe).
 
-    ``h``: the height of the whole robot's centre of mass above its contact site, from
-    MuJoCo C at the stance keyframe; ``g`` the model's gravity.
+    Returns ``(mass [kg], com (3,) world [m], omega [1/s])``, ``omega = sqrt(g / h)`` with
+    ``h`` the height of the whole robot's centre of mass above its contact site and ``g``
+    the model's gravity; from MuJoCo C.
     """
     m = robot.mj_model
     d = mujoco.MjData(m)
-    d.qpos[:] = robot.q0
+    d.qpos[:] = robot.q0 if q is None else np.asarray(q, float)
     mujoco.mj_forward(m, d)
     mass = float(np.sum(m.body_mass))
     com = np.sum(m.body_mass[:, None] * d.xipos, axis=0) / mass
     h = float(com[2] - d.site_xpos[robot.contact_sites[0]][2])
-    return math.sqrt(max(h, 1e-6) / float(np.linalg.norm(m.opt.gravity)))
+    return mass, com, math.sqrt(float(np.linalg.norm(m.opt.gravity)) / max(h, 1e-6))
+
+
+def pendulum_time(robot: Robot) -> float:
+    """The time constant ``1 / omega = sqrt(h / g)`` [s] of :func:`pendulum` at the stance."""
+    return 1.0 / pendulum(robot)[2]
 
 
 def default_rollout_dt(robot: Robot, horizon: int | None = None, dt: float = 0.005):
