@@ -116,6 +116,18 @@ class ControllerConfig:
         elsewhere it runs through Pallas's interpreter, which is exact but slow (for tests).
         ``"auto"`` (default): ``"fused"`` on a GPU where the step can be fused, else
         ``"scan"``. ``scan_unroll`` applies to ``"scan"`` only.
+      observer_time: the time constant [s] of a disturbance observer (``None``: off, the
+        seed's controller). Each tick compares the measured velocity with the one the model
+        predicted a tick before; ``M (qd - qd_predicted)`` is the momentum that forces the
+        model does not have (a wrong mass, a payload, friction, weak motors) gave over the
+        tick, and the estimate ``d`` of that generalised force moves by it over
+        ``observer_time``: ``d += M (qd - qd_predicted) / observer_time``. The rollouts,
+        the holding torque and the prediction behind ``q_des`` then use ``M qdd + h =
+        B tau + d + Jc^T lam``, so that a steady model error is taken out as an integral
+        action would, and the sampled torques keep ranking what they can change. Only the
+        part of ``d`` that moves the robot is seen (the ground takes the rest). Keep it
+        longer than the horizon (``d`` is held constant over a rollout) and shorter than
+        the settling time asked for.
     """
 
     num_samples: int = 100
@@ -127,6 +139,7 @@ class ControllerConfig:
     scan_unroll: int = 1
     sample_devices: int | None = 1
     rollout: str = "auto"
+    observer_time: float | None = None
 
     def __post_init__(self):
         _int_at_least("num_samples", self.num_samples, 1)
@@ -161,6 +174,17 @@ class ControllerConfig:
             )
         if self.rollout not in ROLLOUTS:
             raise ValueError(f"rollout={self.rollout!r}: choose one of {list(ROLLOUTS)}.")
+        o = self.observer_time
+        if o is not None and not (
+            isinstance(o, (int, float))
+            and not isinstance(o, bool)
+            and np.isfinite(o)
+            and o >= self.dt * (1 - 1e-9)
+        ):
+            raise ValueError(
+                f"observer_time={o!r} must be a finite number >= dt={self.dt} [s] (e.g. 0.25), "
+                "or None (no disturbance observer)."
+            )
 
 
 class ControllerParams(NamedTuple):
@@ -185,12 +209,19 @@ class ControllerState(NamedTuple):
       mppi: the MPPI state (mean torque corrections ``(T, nu)``, key).
       last_q, last_qd: the last finite measured state (the fallback for a NaN measurement).
       task: the task's own state (its ``init`` / ``plan``).
+      disturbance: the disturbance observer's estimate ``d`` ``(nv,)`` (zero while
+        ``observer_time`` is ``None``).
+      qd_predicted: the velocity the model predicted for this tick a tick before ``(nv,)``.
+      predicted: 1 where ``qd_predicted`` holds a prediction (0 before the first tick).
     """
 
     mppi: mppi.MPPIState
     last_q: jax.Array
     last_qd: jax.Array
     task: Any
+    disturbance: jax.Array
+    qd_predicted: jax.Array
+    predicted: jax.Array
 
 
 class Controller(NamedTuple):
@@ -326,14 +357,16 @@ def make_controller(
         return jnp.stack(held), jnp.stack(side)
 
     def body_fn(ctx, with_stops: bool, terms_out: bool):
-        tparams, tau_ff, frames, held, side = ctx
+        tparams, tau_ff, frames, held, side, force = ctx
         lo, hi = jnp.asarray(lim[:, 0], dtype), jnp.asarray(lim[:, 1], dtype)
         w = tparams.weights
 
         def body(x, inp):
             u_k, k, ref_k = inp
             tau = jnp.clip(tau_ff + u_k, lo, hi)
-            x1, out = dynamics.step(robot, x, tau, step_dt, held=held if with_stops else None)
+            x1, out = dynamics.step(
+                robot, x, tau, step_dt, held=held if with_stops else None, force=force
+            )
             cq = contact_quantities(robot, out.wrench, frames)
             s = Step(k, x1, out, cq, u_k, tau, side if with_stops else None, frames)
             stage = task.stage_cost(tparams, ref_k, s)
@@ -418,31 +451,44 @@ def make_controller(
                 _fallback_warning("rollouts", err)
         return mppi.step(mcfg, mp, ms, rollout, ctx)
 
-    def prepare(task_params, task_state, last_q, last_qd, q, qd):
-        """The tick's common part: the guarded state, the plan and the stance quantities."""
+    def observe(observer, ok, x0):
+        """The disturbance estimate after this tick's measurement (``None`` when off)."""
+        if config.observer_time is None or observer is None:
+            return None
+        d, qd_pred, predicted = observer
+        M = dynamics.rigid_body_terms(robot, x0.q, x0.qd).M
+        gain = jnp.where(ok, predicted, 0.0) / config.observer_time
+        mm = la.matmul if robot.linalg == "unrolled" else jnp.matmul
+        d = d + gain * mm(M, x0.qd - qd_pred)
+        # A non-finite estimate (a singular pose) restarts from zero rather than spreading.
+        return jnp.where(la.all_finite(d), d, 0.0)
+
+    def prepare(task_params, task_state, last_q, last_qd, observer, q, qd):
+        """The tick's common part: the state, the disturbance estimate, the plan, the stance."""
         ok = jnp.all(jnp.isfinite(q)) & jnp.all(jnp.isfinite(qd))
         q = jnp.where(ok, q, last_q)
         qd = jnp.where(ok, qd, last_qd)
         x0 = State(q, qd)
+        force = observe(observer, ok, x0)
         ref, task_state = task.plan(task_params, task_state, x0, horizon)
-        tau_ff, _ = dynamics.static_torques(robot, q)
+        tau_ff, _ = dynamics.static_torques(robot, q, force)
         frames = dynamics.contact_frame(robot, q)
         if config.joint_stops == "off":
             held, side = None, None
         else:
             held, side = stops_at(q)
-        return ok, x0, ref, task_state, tau_ff, frames, held, side
+        return ok, x0, ref, task_state, tau_ff, frames, held, side, force
 
-    def before(task_params, task_state, last_q, last_qd, mean, q, qd):
+    def before(task_params, task_state, last_q, last_qd, observer, mean, q, qd):
         """:func:`prepare`, the bounds of the corrections, the warm start within them."""
-        parts = prepare(task_params, task_state, last_q, last_qd, q, qd)
+        parts = prepare(task_params, task_state, last_q, last_qd, observer, q, qd)
         tau_ff = parts[4]
         lim_d = jnp.asarray(lim, tau_ff.dtype)
         u_min, u_max = lim_d[:, 0] - tau_ff, lim_d[:, 1] - tau_ff
         # Re-express the warm-started corrections within the current limits.
         return parts, u_min, u_max, jnp.clip(mean, u_min, u_max)
 
-    def after(u0, mean, tau_ff, x0, held, frames):
+    def after(u0, mean, tau_ff, x0, held, frames, force):
         """The command, its prediction and its checks, from MPPI's first correction."""
         # A non-finite command (a NaN parameter, a singular pose) is never returned silently:
         # the holding torque (or zero) goes out instead, the flag says so, and the mean
@@ -454,13 +500,13 @@ def make_controller(
         ff_ok = la.all_finite(tau_ff)
         tau_star = jnp.clip(jnp.where(ff_ok, tau_ff, 0.0) + u0, lim_d[:, 0], lim_d[:, 1])
         # The prediction behind q_des uses the same model as the rollouts.
-        x1, out = dynamics.step(robot, x0, tau_star, dt, held=held)
+        x1, out = dynamics.step(robot, x0, tau_star, dt, held=held, force=force)
         pred_ok = la.all_finite(x1.q, x1.qd)
         q_des = jnp.where(pred_ok, x1.q, x0.q)
         qd_des = jnp.where(pred_ok, x1.qd, jnp.zeros_like(x0.qd))
         cq = contact_quantities(robot, out.wrench, frames)
         checks = good & ff_ok & pred_ok
-        return mean, tau_star, q_des, qd_des, checks, cq.zmp_local[0], cq.normal_force
+        return mean, tau_star, q_des, qd_des, checks, cq.zmp_local[0], cq.normal_force, pred_ok
 
     def one_kernel(fn):
         """``fn`` as one Pallas program where the rollouts are fused (else as it is)."""
@@ -480,10 +526,11 @@ def make_controller(
 
     def _step(params: ControllerParams, state: ControllerState, q, qd):
         _check_state(robot, q, qd)
+        observer = (state.disturbance, state.qd_predicted, state.predicted)
         parts, u_min, u_max, mean = before_k(
-            params.task, state.task, state.last_q, state.last_qd, state.mppi.mean, q, qd
+            params.task, state.task, state.last_q, state.last_qd, observer, state.mppi.mean, q, qd
         )
-        ok, x0, ref, task_state, tau_ff, frames, held, side = parts
+        ok, x0, ref, task_state, tau_ff, frames, held, side, force = parts
         mp = mppi.MPPIParams(
             # The noise of a step held over rollout_dt: the same white torque noise averaged
             # over k = rollout_dt / dt control periods has 1 / sqrt(k) of its std.
@@ -493,10 +540,10 @@ def make_controller(
             u_min=u_min,
             u_max=u_max,
         )
-        ctx = (x0, ref, (params.task, tau_ff, frames, held, side))
+        ctx = (x0, ref, (params.task, tau_ff, frames, held, side, force))
         u0, ms, info = rollout_step(mp, state.mppi._replace(mean=mean), ctx)
-        mean, tau_star, q_des, qd_des, checks, pred_zmp, pred_fz = after_k(
-            u0, ms.mean, tau_ff, x0, held, frames
+        mean, tau_star, q_des, qd_des, checks, pred_zmp, pred_fz, pred_ok = after_k(
+            u0, ms.mean, tau_ff, x0, held, frames, force
         )
         result = ControlOutput(
             tau_star=tau_star,
@@ -513,7 +560,13 @@ def make_controller(
             reference=ref[0],
         )
         new = ControllerState(
-            mppi=ms._replace(mean=mean), last_q=x0.q, last_qd=x0.qd, task=task_state
+            mppi=ms._replace(mean=mean),
+            last_q=x0.q,
+            last_qd=x0.qd,
+            task=task_state,
+            disturbance=state.disturbance if force is None else force,
+            qd_predicted=qd_des,
+            predicted=pred_ok.astype(x0.q.dtype),
         )
         return result, new
 
@@ -523,11 +576,15 @@ def make_controller(
             raise ValueError(
                 f"u has shape {jnp.shape(u)}; this controller needs ({T}, {robot.nu})."
             )
-        _, x0, ref, _, tau_ff, frames, held, side = prepare(
-            params.task, state.task, state.last_q, state.last_qd, q, qd
+        # The state's estimate as it stands (inspecting moves no observer).
+        _, x0, ref, _, tau_ff, frames, held, side, _ = prepare(
+            params.task, state.task, state.last_q, state.last_qd, None, q, qd
         )
+        force = None if config.observer_time is None else state.disturbance
+        if force is not None:
+            tau_ff, _ = dynamics.static_torques(robot, x0.q, force)
         with_stops = config.joint_stops != "off"
-        ctx = (params.task, tau_ff, frames, held, side)
+        ctx = (params.task, tau_ff, frames, held, side, force)
         x, terms, zmp, fz = scan(ctx, x0, ref, u, with_stops, True)
         position = jax.vmap(task.observe)(x.q)
         return Rollout(
@@ -550,11 +607,15 @@ def make_controller(
                 + ("." if traced else f": {np.asarray(q).tolist()}.")
             )
         ms = mppi.init(mcfg, jnp.zeros((T, robot.nu), dtype), key)
+        zeros = jnp.zeros(robot.nv, dtype)
         state = ControllerState(
             mppi=ms,
             last_q=q,
-            last_qd=jnp.zeros(robot.nv, dtype),
+            last_qd=zeros,
             task=task.init(params.task, q),
+            disturbance=zeros,
+            qd_predicted=zeros,
+            predicted=jnp.zeros((), dtype),
         )
         if mcfg.sample_mesh is not None and not traced:
             # Placed as the step returns it (replicated over the mesh), so that the second

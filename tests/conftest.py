@@ -1,14 +1,34 @@
-"""Shared fixtures: robots are loaded once per session, per model and float type."""
+"""Shared fixtures: robots are loaded once per session, per model and float type.
 
-import jax
-import numpy as np
-import pytest
+Compiled programs are shared across the session through JAX's persistent compilation cache
+in a fresh temporary folder (removed at the end): the examples, the command line and the
+sweeps run in subprocesses of their own, and without it each would compile again what this
+process (or another subprocess) compiled already. Every session starts empty, so each
+program still compiles once per run.
+"""
 
-import mppi_jax as mj
-from mppi_jax import runtime
+import os
+import shutil
+import tempfile
+
+_CACHE = tempfile.mkdtemp(prefix="mppi_jax_tests_xla_")
+os.environ["JAX_COMPILATION_CACHE_DIR"] = _CACHE  # read by this process and subprocesses
+os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"] = "0.2"
+
+import jax  # noqa: E402  (after the cache's environment)
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+
+import mppi_jax as mj  # noqa: E402
+from mppi_jax import runtime  # noqa: E402
 
 # The XLA CPU flags the entry points use (mppi_jax.runtime), before JAX starts its backend.
 runtime.tune_cpu()
+
+
+def pytest_sessionfinish(session, exitstatus):
+    shutil.rmtree(_CACHE, ignore_errors=True)
+
 
 MODELS = ("planar_leg", "planar_leg_free")
 DTYPES = ("float32", "float64")

@@ -329,3 +329,57 @@ def test_rollout_dt(robots):
         np.testing.assert_allclose(r.q[k], x.q, atol=2e-5)
     with pytest.raises(ValueError, match="rollout_dt=0.001"):
         mj.ControllerConfig(rollout_dt=0.001)
+
+
+def test_disturbance_observer_learns_a_constant_force():
+    """Against a plant that is the model plus an unknown constant generalised force, the
+    observer's estimate moves the model as that force does, and the prediction error goes."""
+    robot, fam, ctrl = robots.build("planar_leg_free", "reach")  # the defaults, compiled once
+    cfg = ctrl.config
+    params = ctrl.make_params(goal=fam.stance(robot))
+    q = jnp.asarray(robot.q0, jnp.float32)
+    state = ctrl.init(params, q, jax.random.key(0))
+    assert float(jnp.abs(state.disturbance).max()) == 0.0 and float(state.predicted) == 0.0
+    # A payload-like force on the base's vertical dof and a moment on its pitch.
+    d_true = jnp.zeros(robot.nv, jnp.float32).at[1].set(-8.0).at[2].set(0.5)
+    x = mj.State(q, jnp.zeros(robot.nv, jnp.float32))
+    errors = []
+    ticks = int(12 * cfg.observer_time / cfg.dt)  # twelve observer time constants
+    for _ in range(ticks):
+        out, state = ctrl.step(params, state, x.q, x.qd)
+        x, _ = mj.step(robot, x, out.tau_star, cfg.dt, force=d_true)
+        errors.append(float(jnp.abs(x.qd - state.qd_predicted).max()))
+    assert errors[-1] < 1e-3 * max(errors[:3]) + 1e-4, (errors[:3], errors[-1])
+    # Only the part of the force that moves the robot is seen (the ground takes the rest):
+    # the model with the estimate accelerates as the plant does.
+    tau = jnp.asarray(mj.static_torques(robot, x.q)[0])
+    a_true = mj.contact_dynamics(robot, x.q, x.qd, tau, force=d_true).qdd
+    a_est = mj.contact_dynamics(robot, x.q, x.qd, tau, force=state.disturbance).qdd
+    np.testing.assert_allclose(a_est, a_true, atol=2e-3 * float(jnp.abs(a_true).max()) + 1e-4)
+    # The holding torque includes it: the plant stays still under the command with u = 0.
+    tau_hold = mj.static_torques(robot, x.q, state.disturbance)[0]
+    a_hold = mj.contact_dynamics(robot, x.q, 0 * x.qd, tau_hold, force=d_true).qdd
+    assert float(jnp.abs(a_hold).max()) < 1e-2
+    # A NaN measurement moves no estimate.
+    _, bad = ctrl.step(params, state, x.q.at[0].set(jnp.nan), x.qd)
+    np.testing.assert_array_equal(bad.disturbance, state.disturbance)
+
+
+def test_no_observer_keeps_the_estimate_zero(rail):
+    robot, ctrl, params = rail
+    # (The one-sample controller of test_cost_is_the_weighted_sum_of_named_terms: the same
+    # program, from the session's compilation cache.)
+    plain = mj.make_controller(robot, ctrl.task, mj.ControllerConfig(num_samples=1))
+    state = plain.init(params, robot.q0, jax.random.key(0))
+    qd = jnp.full(robot.nv, 0.1, jnp.float32)
+    for _ in range(3):
+        _, state = plain.step(params, state, jnp.asarray(robot.q0, jnp.float32), qd)
+    assert float(jnp.abs(state.disturbance).max()) == 0.0 and float(state.predicted) == 1.0
+    with pytest.raises(ValueError, match="observer_time=0.001"):
+        mj.ControllerConfig(observer_time=0.001)
+    with pytest.raises(ValueError, match="observer_time=nan"):
+        mj.ControllerConfig(observer_time=float("nan"))
+    # The family's defaults: the pendulum time constant at the stance.
+    t_p = 1.0 / planar_leg.defaults.pendulum(robot)[2]
+    assert ctrl.config.observer_time == pytest.approx(t_p)
+    assert planar_leg.default_observer_time(robot) == pytest.approx(t_p)

@@ -456,3 +456,27 @@ def test_unrolled_and_lapack_solves_agree(model):
         got = f(fast)
     for g, r in zip(got, ref):
         assert _rel(g, r) < 1e-9
+
+
+def test_generalised_force_enters_as_torque_and_keeps_the_contact(robots):
+    """``force`` adds to ``B tau - h``: a force ``B dtau`` is the torque ``dtau``; any force
+    keeps the contact condition; statics balance it."""
+    for name in ("planar_leg", "planar_leg_free"):
+        with jax.enable_x64(True):
+            robot = robots[name, "float64"]
+            q, qd, tau = random_states(robot, 3, seed=5)
+            rng = np.random.default_rng(1)
+            for i in range(3):
+                dtau = rng.normal(0, 3.0, robot.nu)
+                a = mj.contact_dynamics(robot, q[i], qd[i], tau[i] + dtau)
+                b = mj.contact_dynamics(robot, q[i], qd[i], tau[i], force=robot.B @ dtau)
+                np.testing.assert_allclose(b.qdd, a.qdd, rtol=1e-10, atol=1e-10)
+                f = rng.normal(0, 5.0, robot.nv)
+                c = mj.contact_dynamics(robot, q[i], qd[i], tau[i], force=f)
+                t = mj.rigid_body_terms(robot, q[i], qd[i])
+                np.testing.assert_allclose(t.Jc @ c.qdd + t.Jcdot_qd, 0.0, atol=1e-9)
+                tau_s, _ = mj.static_torques(robot, q[i], f)
+                still = mj.contact_dynamics(robot, q[i], 0 * qd[i], tau_s, force=f)
+                np.testing.assert_allclose(still.qdd, 0.0, atol=1e-9)
+            with pytest.raises(ValueError, match=r"force has shape \(2,\)"):
+                mj.contact_dynamics(robot, q[0], qd[0], tau[0], force=np.zeros(2))

@@ -165,6 +165,21 @@ def test_cases_judge_success_and_failure(rail):
     assert stress.run_case(rail, late, 0)["final_error"] != ok["final_error"]
 
 
+@pytest.mark.slow
+@pytest.mark.parametrize("error", ["base -15 %", "payload 1 kg"])
+def test_free_leg_takes_out_a_model_error(error):
+    """The free-pitch leg's defaults against a plant its model does not know: the Task 1
+    goal within 1 cm (the disturbance observer; without one it ended 12 to 17 mm off)."""
+    setup = stress.make_setup("planar_leg_free", "defaults")  # the cached defaults
+    e = {
+        "base -15 %": disturb.ModelError(mass_scale={"base": 0.85}),
+        "payload 1 kg": disturb.ModelError(payload=1.0),
+    }[error]
+    case = stress.Case(error, "model", stress.TASK1, 4.0, "near", error=e, tol=1e-2)
+    r = stress.run_case(setup, case, 0)
+    assert r["success"] and r["final_error"] < 5e-3, r
+
+
 def test_push_bisection_brackets(rail):
     pc = stress.PushCase("push", "hold", +1.0, 0.05, (0.0, 0.0), recover=0.3, iters=2)
     r = stress.run_push(rail, pc, 0, hi=80.0)

@@ -146,20 +146,21 @@ def test_task2_goal_far_ahead_free_leg(seed):
 #: closed loop pulls both to the same point); the margin is for other machines' rounding,
 #: where the sampling may diverge between the plants.
 MJX_TOL = 2e-3
-MJX_DURATION = 6.0
 
 
 @pytest.fixture(scope="module", params=MODELS)
 def mjx_tasks(request):
-    """Task 1 and both Task 2 goals on the MJX plant, one vmapped program of three 6 s
-    episodes (seed 0 each; the held-joint path taken always, as in the sweeps: the same
-    dynamics, tests/test_controller.py)."""
+    """Task 1 and both Task 2 goals on the MJX plant, one vmapped program of three episodes
+    as long as the longest C run (seed 0 each; the held-joint path taken always, as in the
+    sweeps: the same dynamics, tests/test_controller.py)."""
     name = request.param
     robot, fam, controller = robots.build(name, "reach", joint_stops="always")
     tasks = ("reach", "unreachable-up", "unreachable-forward")
     params = [controller.make_params(**fam.scenario_params(t, fam.stance(robot))) for t in tasks]
     keys = jax.numpy.stack([jax.random.key(0)] * len(tasks))
-    log = sim.run_mjx_batch(controller, sim.stack_params(params), keys, duration=MJX_DURATION)
+    # As long as the longest of the C runs that they are compared with.
+    duration = max(3.0, *(TASK2[name, t][0] for t in tasks[1:]))
+    log = sim.run_mjx_batch(controller, sim.stack_params(params), keys, duration=duration)
     return name, robot, controller, params, log, tasks
 
 

@@ -124,7 +124,15 @@ def rigid_body_terms(robot: Robot, q: jax.Array, qd: jax.Array) -> RigidBodyTerm
 
 
 def _solve_contact(
-    robot: Robot, terms: RigidBodyTerms, frames, qd, tau, contact_damping, held=None, held_rate=0.0
+    robot: Robot,
+    terms: RigidBodyTerms,
+    frames,
+    qd,
+    tau,
+    contact_damping,
+    held=None,
+    held_rate=0.0,
+    force=None,
 ):
     M, h, Jc, Jcdot_qd = terms.M, terms.h, terms.Jc, terms.Jcdot_qd
     unrolled = robot.linalg == "unrolled"
@@ -144,6 +152,8 @@ def _solve_contact(
         if b_extra is not None:
             b_extra = jnp.concatenate([b_extra, jnp.zeros(robot.nv, M.dtype)])
     f = mm(np.asarray(robot.B, M.dtype), tau) - h
+    if force is not None:
+        f = f + force
     rhs = jnp.concatenate([Jt, f[:, None]], axis=1)
     # One factorisation of M, one solve for both right-hand sides: M^-1 [Jc^T, f].
     if unrolled:
@@ -182,9 +192,17 @@ def _solve_contact(
 
 
 @jax.jit
-def _contact_dynamics(robot, q, qd, tau, contact_damping, held, held_rate):
+def _contact_dynamics(robot, q, qd, tau, contact_damping, held, held_rate, force):
     terms, frames = _backend(robot).terms_and_frames(robot, q, qd)
-    return _solve_contact(robot, terms, frames, qd, tau, contact_damping, held, held_rate)
+    return _solve_contact(robot, terms, frames, qd, tau, contact_damping, held, held_rate, force)
+
+
+def _check_force(robot: Robot, force) -> None:
+    if force is not None and jnp.shape(force) != (robot.nv,):
+        raise ValueError(
+            f"force has shape {jnp.shape(force)}; {robot.name} needs ({robot.nv},) (one "
+            "generalised force per dof)."
+        )
 
 
 def contact_dynamics(
@@ -195,6 +213,7 @@ def contact_dynamics(
     contact_damping: float | jax.Array | None = None,
     held: jax.Array | None = None,
     held_rate: float | jax.Array = 0.0,
+    force: jax.Array | None = None,
 ) -> ContactDynamics:
     """Contact-consistent forward dynamics (Eq 3): acceleration and contact wrench.
 
@@ -214,6 +233,9 @@ def contact_dynamics(
         pseudo-inverse (rows where the mask is 0 are zero).
       held_rate: see ``held`` [1/s]; :func:`step` uses ``1 / dt``, which stops a held dof
         within one step.
+      force: optional generalised force ``(nv,)`` added to ``B tau - h`` (a disturbance the
+        rigid model does not have, e.g. the estimate of the controller's disturbance
+        observer); the contact condition still holds, so the ground takes its share.
 
     Returns:
       :class:`ContactDynamics` with ``qdd``, ``wrench`` and the finiteness flag ``ok``.
@@ -224,7 +246,8 @@ def contact_dynamics(
     _check(robot, q=q, qd=qd, tau=tau)
     if held is not None and jnp.shape(held) != (robot.nv,):
         raise ValueError(f"held has shape {jnp.shape(held)}; {robot.name} needs ({robot.nv},).")
-    return _contact_dynamics(robot, q, qd, tau, contact_damping, held, held_rate)
+    _check_force(robot, force)
+    return _contact_dynamics(robot, q, qd, tau, contact_damping, held, held_rate, force)
 
 
 def step(
@@ -234,6 +257,7 @@ def step(
     dt: float | jax.Array,
     contact_damping: float | jax.Array | None = None,
     held: jax.Array | None = None,
+    force: jax.Array | None = None,
 ) -> tuple[State, ContactDynamics]:
     """Integrates the contact-consistent dynamics over one step ``dt`` (semi-implicit Euler).
 
@@ -249,42 +273,48 @@ def step(
       contact_damping: see :func:`contact_dynamics`.
       held: optional ``(nv,)`` mask of dofs held still (see :func:`contact_dynamics`; here
         with ``held_rate = 1 / dt``).
+      force: optional generalised force ``(nv,)`` (see :func:`contact_dynamics`).
 
     Returns:
       ``(next_state, dynamics)``: the state after ``dt`` and the :class:`ContactDynamics` at
       the current state (its wrench is the one that acted over the step).
     """
     rate = 0.0 if held is None else 1.0 / dt
-    out = contact_dynamics(robot, state.q, state.qd, tau, contact_damping, held, rate)
+    out = contact_dynamics(robot, state.q, state.qd, tau, contact_damping, held, rate, force)
     qd = state.qd + dt * out.qdd
     q = state.q + dt * qd
     return State(q=q, qd=qd), out
 
 
 @jax.jit
-def _static_torques(robot: Robot, q):
+def _static_torques(robot: Robot, q, force):
     terms = _rigid_body_terms(robot, q, jnp.zeros(robot.nv, q.dtype))
+    h = terms.h if force is None else terms.h - force
     A = jnp.concatenate([jnp.asarray(robot.B, q.dtype), terms.Jc.T], axis=1)
     # Minimum-norm [tau; lam] with B tau + Jc^T lam = h (qdd = 0, qd = 0). A A^T is positive
     # definite where A has full row rank (every dof actuated or constrained, as in both
     # shipped legs); where it has not, neither solve below gives a finite answer.
     if robot.linalg == "unrolled":
-        x = la.matmul(A.T, la.solve_spd(la.matmul(A, A.T), terms.h))
+        x = la.matmul(A.T, la.solve_spd(la.matmul(A, A.T), h))
     else:
-        x = A.T @ jnp.linalg.solve(A @ A.T, terms.h)
+        x = A.T @ jnp.linalg.solve(A @ A.T, h)
     return x[: robot.nu], x[robot.nu :]
 
 
-def static_torques(robot: Robot, q: jax.Array) -> tuple[jax.Array, jax.Array]:
+def static_torques(
+    robot: Robot, q: jax.Array, force: jax.Array | None = None
+) -> tuple[jax.Array, jax.Array]:
     """Torques that hold the robot still in pose ``q`` with the stance contact.
 
-    Solves ``B tau + Jc^T lam = h(q, 0)`` for the minimum-norm ``(tau, lam)``. With as many
+    Solves ``B tau + Jc^T lam = h(q, 0) - force`` for the minimum-norm ``(tau, lam)``. With as many
     unknowns as dofs (the free-pitch leg) the answer is unique; with more (the rail leg, whose
     rail also carries a pitch moment) it is the smallest one.
 
     Args:
       robot: the robot.
       q: positions ``(nq,)``.
+      force: optional generalised force ``(nv,)`` acting besides gravity (see
+        :func:`contact_dynamics`).
 
     Returns:
       ``(tau, wrench)``.
@@ -293,7 +323,8 @@ def static_torques(robot: Robot, q: jax.Array) -> tuple[jax.Array, jax.Array]:
       ValueError: on a wrong shape or (for concrete inputs) a non-finite entry.
     """
     _check(robot, q=q)
-    return _static_torques(robot, q)
+    _check_force(robot, force)
+    return _static_torques(robot, q, force)
 
 
 def com_and_frames(robot: Robot, q: jax.Array) -> tuple[jax.Array, tuple]:

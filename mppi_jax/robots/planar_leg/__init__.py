@@ -32,6 +32,7 @@ from mppi_jax.robots.planar_leg.defaults import (
     default_config,
     default_governor,
     default_horizon,
+    default_observer_time,
     default_rollout_dt,
     default_settings,
     default_sigma,
@@ -58,6 +59,7 @@ __all__ = [
     "default_config",
     "default_governor",
     "default_horizon",
+    "default_observer_time",
     "default_rollout_dt",
     "default_temperature",
     "default_settings",
@@ -111,7 +113,8 @@ def make_task(robot: Robot, kind: str = "goal", **options) -> Task:
 def make_controller(robot: Robot, task: Task, **config) -> Controller:
     """:func:`mppi_jax.make_controller` with the family's defaults for ``robot``.
 
-    Its horizon and rollout step (:func:`default_config`; ``config`` overrides any field),
+    Its horizon, rollout step and disturbance observer (:func:`default_config`; ``config``
+    overrides any field),
     its noise (:func:`default_sigma`) and its temperature (:func:`default_temperature`).
     """
     return _make_controller(

@@ -10,6 +10,11 @@ base the leg balances on its foot:
   did not see it): 6 steps of 20 ms on the shipped leg, at the cost of 6 steps per tick as
   before; the controller scales the noise of a longer step by ``sqrt(dt / rollout_dt)``;
 - the reference governor is on (the target is a holdable point);
+- **a disturbance observer** (``ControllerConfig.observer_time``) on both legs, with the
+  time constant ``sqrt(z_com / g)`` of the same pendulum (:func:`default_observer_time`):
+  it takes out a plant that differs from the model (masses, payload, friction, weak
+  motors) as integral action would, and its time constant is the balance's own: longer
+  than the horizon, short enough to settle within a second;
 - MPPI's relative temperature is 0.1 (:data:`TEMPERATURE_FREE_BASE`), measured, not derived;
 - the hip's noise, the capture-point weight and the horizontal speed cap are the earlier
   search's (``docs/tuning.md``), kept.
@@ -45,6 +50,7 @@ __all__ = [
     "default_settings",
     "default_governor",
     "default_rollout_dt",
+    "default_observer_time",
     "default_temperature",
     "default_config",
 ]
@@ -262,14 +268,30 @@ def default_rollout_dt(robot: Robot, horizon: int | None = None, dt: float = 0.0
     return ticks * dt if ticks > 1 else None
 
 
+def default_observer_time(robot: Robot) -> float:
+    """The disturbance observer's time constant [s]: :func:`pendulum_time` at the stance.
+
+    The observer's estimate is held constant over a rollout, so it should change more slowly
+    than the horizon spans (30 to 120 ms here); a fall, and the balance that stops it,
+    develop over the pendulum's time constant (0.24 s on the shipped legs), which also lets
+    a steady model error be taken out within about a second (four time constants). On the
+    stress catalogue, 0.1 to 1 s gave the same results within 0.5 mm
+    (``docs/robustness.md``).
+    """
+    return pendulum_time(robot)
+
+
 def default_config(robot: Robot, **overrides) -> ControllerConfig:
     """The family's :class:`mppi_jax.ControllerConfig` for ``robot``.
 
-    Its horizon (:func:`default_horizon`) and rollout step (:func:`default_rollout_dt`, for
-    that horizon and ``dt``); ``overrides`` set any field (``horizon=None`` and
-    ``rollout_dt=None`` keep the defaults; pass ``rollout_dt=dt`` for one model step a
-    tick).
+    Its horizon (:func:`default_horizon`), rollout step (:func:`default_rollout_dt`, for
+    that horizon and ``dt``) and disturbance observer (:func:`default_observer_time`);
+    ``overrides`` set any field (``horizon=None`` and ``rollout_dt=None`` keep the defaults;
+    pass ``rollout_dt=dt`` for one model step a tick, ``observer_time=None`` for no
+    observer).
     """
+    if "observer_time" not in overrides:
+        overrides["observer_time"] = default_observer_time(robot)
     if overrides.get("horizon") is None:
         overrides["horizon"] = default_horizon(robot)
     if overrides.get("rollout_dt") is None:
