@@ -18,7 +18,7 @@ import numpy as np
 
 from mppi_jax.robot import Robot
 
-__all__ = ["PlantParams", "KP", "KD", "make_plant_params", "eq4", "clip_torque"]
+__all__ = ["PlantParams", "KP", "KD", "make_plant_params", "eq4", "clip_torque", "to_ctrl"]
 
 #: The default Eq 4 gains of a 3-joint leg (hip, knee, ankle) [N m/rad], [N m s/rad].
 KP = (30.0, 30.0, 15.0)
@@ -74,6 +74,17 @@ def clip_torque(robot: Robot, tau):
     xp = jnp if isinstance(tau, jax.Array) else np
     lim = robot.tau_limits.astype(tau.dtype)
     return xp.clip(tau, lim[:, 0], lim[:, 1])
+
+
+def to_ctrl(robot: Robot, tau):
+    """The actuator inputs ``ctrl`` ``(nu,)`` that put the joint torques ``tau`` on the joints.
+
+    ``ctrl = tau / (gear x gain)`` (``Robot.ctrl_per_torque``), what every closed loop writes
+    to the plant's ``ctrl``; torques are clipped to the limits first (:func:`clip_torque`), so
+    the ctrl stays in its range. NumPy in, NumPy out; jax likewise.
+    """
+    xp = jnp if isinstance(tau, jax.Array) else np
+    return clip_torque(robot, tau) * xp.asarray(robot.ctrl_per_torque, dtype=tau.dtype)
 
 
 def eq4(robot: Robot, tau_star, q_des, q, qd, gains: PlantParams):

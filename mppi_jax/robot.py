@@ -81,8 +81,12 @@ class Robot:
       actuated_qpos: position address (into ``q``) of each actuator's joint, in actuator
         order. Equal to ``actuated_dofs`` for hinges and slides (``nq == nv``), named apart so
         that position and velocity indices are not confused.
-      B: actuation selection matrix, shape ``(nv, nu)``: generalized force = ``B @ tau``.
-      tau_limits: ``(nu, 2)`` lower/upper actuator torque [N m].
+      B: actuation selection matrix, shape ``(nv, nu)``: generalized force = ``B @ tau``
+        (0 and 1: ``tau`` is the torque at each actuated joint).
+      tau_limits: ``(nu, 2)`` lower/upper joint torque of each actuator [N m]: the ctrl range
+        through the gain and the gear, clipped by the force range.
+      ctrl_per_torque: ``(nu,)`` the actuator input per unit of joint torque,
+        ``1 / (gear x gain)``; :func:`mppi_jax.plant.to_ctrl` maps torques to ``ctrl``.
       dof_range: ``(nv, 2)`` lower/upper joint limit of each dof [m, rad]: ``-inf, inf``
         where its joint is not limited (MuJoCo's ``jnt_limited`` and ``jnt_range``).
       contact_sites: site ids of the contact frames, in order.
@@ -116,6 +120,7 @@ class Robot:
     actuated_qpos: tuple[int, ...]
     B: np.ndarray
     tau_limits: np.ndarray
+    ctrl_per_torque: np.ndarray
     dof_range: np.ndarray
     contact_sites: tuple[int, ...]
     contact_rows: tuple[tuple[int, ...], ...]
@@ -239,10 +244,16 @@ def _site_jacobian(m: mujoco.MjModel, d: mujoco.MjData, sid: int) -> np.ndarray:
 
 def _validate_actuators(
     m: mujoco.MjModel,
-) -> tuple[np.ndarray, tuple[int, ...], tuple[int, ...], np.ndarray]:
+) -> tuple[np.ndarray, tuple[int, ...], tuple[int, ...], np.ndarray, np.ndarray]:
+    """The selection map, the driven dofs and positions, torque limits, ctrl per torque.
+
+    A joint motor's torque at its joint is ``gear x force`` with ``force = gain x ctrl``
+    clamped to the force range (MuJoCo's transmission); the library speaks joint torques.
+    """
     if m.nu == 0:
         raise ValueError("model has no actuators: add <motor joint=.../> for each leg joint.")
     B = np.zeros((m.nv, m.nu))
+    scale = np.ones(m.nu)
     dofs, qpos = [], []
     for i in range(m.nu):
         a = m.actuator(i)
@@ -268,14 +279,27 @@ def _validate_actuators(
             raise ValueError(f"{name}: joint {m.joint(j).name!r} is driven by two actuators.")
         dofs.append(dof)
         qpos.append(int(m.jnt_qposadr[j]))
-        B[dof, i] = a.gear[0] * a.gainprm[0]
+        gear, gain = float(a.gear[0]), float(a.gainprm[0])
+        if not (np.isfinite(gear * gain) and gear * gain != 0.0):
+            raise ValueError(
+                f"{name}: gear {gear:g} x gain {gain:g} is {gear * gain:g}; a motor needs a "
+                "finite nonzero torque per unit ctrl (set gear and gainprm)."
+            )
+        B[dof, i] = 1.0
+        scale[i] = gear * gain
     lim = np.full((m.nu, 2), [-np.inf, np.inf])
     for i in range(m.nu):
+        force = np.array([-np.inf, np.inf])  # the actuator force, gain x ctrl
+        gear, gain = float(m.actuator_gear[i, 0]), float(m.actuator_gainprm[i, 0])
         if m.actuator_ctrllimited[i]:
-            lim[i] = m.actuator_ctrlrange[i] * m.actuator_gear[i, 0]
+            force = np.sort(m.actuator_ctrlrange[i] * gain)
         if m.actuator_forcelimited[i]:
-            lim[i] = np.clip(lim[i], *m.actuator_forcerange[i])
-    return B, tuple(dofs), tuple(qpos), lim
+            force = np.clip(force, *m.actuator_forcerange[i])
+        lim[i] = np.sort(force * gear)
+    lim.setflags(write=False)
+    per = 1.0 / scale
+    per.setflags(write=False)
+    return B, tuple(dofs), tuple(qpos), lim, per
 
 
 def _dof_range(m: mujoco.MjModel) -> np.ndarray:
@@ -342,7 +366,7 @@ def load_robot(
                 "hinge and slide joints only (nq == nv); build the floating base from slides "
                 "and hinges."
             )
-    B, actuated, actuated_qpos, lim = _validate_actuators(m)
+    B, actuated, actuated_qpos, lim, ctrl_per_torque = _validate_actuators(m)
     base = tuple(i for i in range(m.nv) if i not in actuated)
     if not base:
         raise ValueError("model has no unactuated (floating-base) dofs: it is not a legged robot.")
@@ -426,6 +450,7 @@ def load_robot(
         actuated_qpos=actuated_qpos,
         B=B,
         tau_limits=lim,
+        ctrl_per_torque=ctrl_per_torque,
         dof_range=_dof_range(m),
         contact_sites=sites,
         contact_rows=rows,

@@ -19,7 +19,7 @@ import jax.numpy as jnp
 import numpy as np
 from mujoco import mjx
 
-from mppi_jax.plant import PlantParams, eq4, make_plant_params
+from mppi_jax.plant import PlantParams, eq4, make_plant_params, to_ctrl
 from mppi_jax.robot import Robot
 from mppi_jax.sim.log import (
     FZ_EPS,
@@ -121,7 +121,7 @@ def episode_fn(controller, n_ticks: int, substeps: int):
                 tau = eq4(robot, out.tau_star, out.q_des, d.qpos, d.qvel, plant)
                 fin = jnp.all(jnp.isfinite(tau))
                 tau = jnp.where(fin, tau, last)
-                d = mjx.step(model, d.replace(ctrl=tau))
+                d = mjx.step(model, d.replace(ctrl=to_ctrl(robot, tau)))
                 meas = _measure(robot, foot_g, ground_g, d, start_arr)
                 return (d, tau, ok & fin), (tau, meas)
 

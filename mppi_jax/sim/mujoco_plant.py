@@ -22,7 +22,7 @@ import jax
 import mujoco
 import numpy as np
 
-from mppi_jax.plant import PlantParams, eq4, make_plant_params
+from mppi_jax.plant import PlantParams, eq4, make_plant_params, to_ctrl
 from mppi_jax.sim.log import (
     FZ_EPS,
     EpisodeInterrupted,
@@ -252,7 +252,7 @@ def _loop(
             else:
                 tau = last_tau
                 ok = False
-            d.ctrl[:] = tau
+            d.ctrl[:] = to_ctrl(robot, tau)
             mujoco.mj_step(m, d)
             if s == 0:
                 # After the step, d.contact / efc_force / site_xpos belong to the state q.

@@ -25,7 +25,8 @@ class PlanarBase(NamedTuple):
     Attributes:
       x, z: dof indices (and position addresses) of the base slides along world x and z.
       pitch: dof index of the base pitch hinge, or -1 if the pitch is held.
-      origin: world ``(x, z)`` of the base body when its slides are at zero.
+      origin: world ``(x, z)`` of the base body when its slides' positions are zero (a slide's
+        ``ref`` is where the body sits at the model's own position: ``origin + ref``).
     """
 
     x: int
@@ -85,13 +86,14 @@ def planar_base(robot: Robot) -> PlanarBase:
     found = _find(robot)
     m = robot.mj_model
     d = mujoco.MjData(m)
-    mujoco.mj_kinematics(m, d)  # qpos0: slides at zero
+    mujoco.mj_kinematics(m, d)  # at qpos0: each slide at its ref (0 unless the model sets one)
     body = int(m.jnt_bodyid[m.dof_jntid[found["x"]]])
+    ref = [float(m.qpos0[m.jnt_qposadr[m.dof_jntid[found[k]]]]) for k in ("x", "z")]
     return PlanarBase(
         x=found["x"],
         z=found["z"],
         pitch=found.get("pitch", -1),
-        origin=(float(d.xpos[body][0]), float(d.xpos[body][2])),
+        origin=(float(d.xpos[body][0]) - ref[0], float(d.xpos[body][2]) - ref[1]),
     )
 
 

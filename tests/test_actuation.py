@@ -1,0 +1,139 @@
+"""Actuation for any joint motor: the controller speaks joint torques, the plant gets
+``ctrl = torque / (gear x gain)``; checked against MuJoCo's own transmission."""
+
+from pathlib import Path
+
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+import pytest
+
+import mppi_jax as mj
+from mppi_jax.plant import clip_torque, to_ctrl
+
+MODELS = Path(__file__).resolve().parents[1] / "models"
+
+#: The shipped leg's motors, written as models from elsewhere write them: a gear of 200 on
+#: the hip, a general actuator with gain 0.5 and gear 100 on the knee, a reversed ankle.
+GEARED = {
+    '<motor name="hip" joint="hip" ctrlrange="-80 80"/>': (
+        '<motor name="hip" joint="hip" gear="200" ctrlrange="-0.4 0.4"/>'
+    ),
+    '<motor name="knee" joint="knee" ctrlrange="-80 80"/>': (
+        '<general name="knee" joint="knee" gear="100" gainprm="0.5" ctrlrange="-1.6 1.6"/>'
+    ),
+    '<motor name="ankle" joint="ankle" ctrlrange="-40 40"/>': (
+        '<motor name="ankle" joint="ankle" gear="-20" ctrlrange="-2 2" forcelimited="true" '
+        'forcerange="-1.5 1.5"/>'
+    ),
+}
+
+
+@pytest.fixture(scope="module")
+def geared(tmp_path_factory):
+    xml = (MODELS / "planar_leg_free.xml").read_text()
+    for a, b in GEARED.items():
+        assert a in xml
+        xml = xml.replace(a, b)
+    path = tmp_path_factory.mktemp("geared") / "geared_leg.xml"
+    path.write_text(xml)
+    return mj.load_robot(path), mj.load_robot("planar_leg_free")
+
+
+def test_limits_and_selection_are_in_joint_torques(geared):
+    robot, plain = geared
+    np.testing.assert_array_equal(robot.B, plain.B)  # 0/1: tau is the joint torque
+    assert set(np.unique(robot.B)) == {0.0, 1.0}
+    # hip 200 x 0.4, knee 100 x 0.5 x 1.6, ankle -20 x (the force range 1.5 within ctrl 2)
+    np.testing.assert_allclose(robot.tau_limits, [[-80, 80], [-80, 80], [-30, 30]])
+    np.testing.assert_allclose(robot.ctrl_per_torque, [1 / 200, 1 / 50, -1 / 20])
+
+
+def test_the_same_torque_reaches_the_joint(geared):
+    """MuJoCo's transmission of ``to_ctrl(tau)`` puts ``tau`` on each actuated joint."""
+    robot, _ = geared
+    m = robot.mj_model
+    d = mujoco.MjData(m)
+    d.qpos[:] = robot.q0
+    dofs = list(robot.actuated_dofs)
+    for tau in (np.array([12.5, -40.0, 7.0]), np.array([-79.0, 79.0, -29.0])):
+        for ctrl in (to_ctrl(robot, tau), np.asarray(to_ctrl(robot, jnp.asarray(tau)))):
+            d.ctrl[:] = ctrl
+            mujoco.mj_forward(m, d)
+            np.testing.assert_allclose(d.qfrc_actuator[dofs], tau, rtol=1e-6, atol=1e-9)
+            assert np.all(np.abs(ctrl) <= np.abs(m.actuator_ctrlrange[:, 1]) + 1e-12)
+    # Beyond the limits: clipped to them first, so the ctrl stays in its range.
+    big = np.array([500.0, -500.0, 500.0])
+    d.ctrl[:] = to_ctrl(robot, big)
+    mujoco.mj_forward(m, d)
+    np.testing.assert_allclose(d.qfrc_actuator[dofs], clip_torque(robot, big), rtol=1e-6)
+
+
+def test_the_geared_leg_has_the_plain_ones_model(geared):
+    """The model the controller uses is the same (joint torques): the gear is not in it."""
+    robot, plain = geared
+    q, qd = robot.q0, np.full(robot.nv, 0.1)
+    tau = np.array([5.0, -3.0, 2.0])
+    a = mj.contact_dynamics(robot, jnp.asarray(q), jnp.asarray(qd), jnp.asarray(tau))
+    b = mj.contact_dynamics(plain, jnp.asarray(q), jnp.asarray(qd), jnp.asarray(tau))
+    np.testing.assert_allclose(a.qdd, b.qdd, rtol=1e-5, atol=1e-5)
+
+
+def test_a_motor_without_torque_is_refused(tmp_path):
+    xml = (MODELS / "planar_leg_free.xml").read_text()
+    xml = xml.replace(
+        '<motor name="hip" joint="hip" ctrlrange="-80 80"/>',
+        '<motor name="hip" joint="hip" gear="0" ctrlrange="-80 80"/>',
+    )
+    path = tmp_path / "zero_gear.xml"
+    path.write_text(xml)
+    with pytest.raises(ValueError, match="hip: gear 0 x gain 1 is 0"):
+        mj.load_robot(path)
+
+
+@pytest.mark.slow
+def test_closed_loop_on_a_geared_plant(geared):
+    """The MuJoCo C loop writes ``to_ctrl``: the geared leg holds its stance as the plain one
+    does with 16 samples (both within 9 mm over 0.5 s; with torques written as ctrl, its hip
+    would get 200 times the command and the leg would fall at once)."""
+    from mppi_jax.robots import planar_leg
+
+    robot, _ = geared
+    task = planar_leg.goal_task(robot)
+    ctrl = planar_leg.make_controller(robot, task, num_samples=16)
+    params = ctrl.make_params(goal=planar_leg.stance(robot))
+    log = mj.sim.run_mujoco(ctrl, params, duration=0.5)
+    err = np.linalg.norm(log.position - np.asarray(planar_leg.stance(robot)), axis=1)
+    assert np.max(err) < 2e-2 and np.all(log.normal_force > 0), np.max(err)
+    assert np.all(np.abs(log.tau) <= robot.tau_limits[:, 1] + 1e-9)
+
+
+def test_slide_refs_keep_world_positions(tmp_path):
+    """A base whose slides have a ``ref`` (the body sits at its XML position when the slide
+    reads ``ref``): the same world positions, stance and goals as without."""
+    from mppi_jax.robots import planar_leg
+
+    xml = (MODELS / "planar_leg_free.xml").read_text()
+    for a, b in (
+        ('name="base_x" type="slide"', 'name="base_x" type="slide" ref="0.25"'),
+        ('name="base_z" type="slide"', 'name="base_z" type="slide" ref="-0.1"'),
+        ('qpos="0 0 0 -0.5 1.0 -0.5"', 'qpos="0.25 -0.1 0 -0.5 1.0 -0.5"'),
+    ):
+        assert a in xml
+        xml = xml.replace(a, b)
+    path = tmp_path / "ref_leg.xml"
+    path.write_text(xml)
+    robot, plain = mj.load_robot(path), mj.load_robot("planar_leg_free")
+    np.testing.assert_allclose(planar_leg.stance(robot), planar_leg.stance(plain), atol=1e-9)
+    m = robot.mj_model
+    d = mujoco.MjData(m)
+    base = planar_leg.planar_base(robot)
+    body = int(m.jnt_bodyid[m.dof_jntid[base.x]])
+    for dx, dz in ((0.0, 0.0), (0.03, -0.02)):
+        d.qpos[:] = robot.q0
+        d.qpos[base.x] += dx
+        d.qpos[base.z] += dz
+        mujoco.mj_kinematics(m, d)
+        np.testing.assert_allclose(
+            planar_leg.base_xz(base, d.qpos), d.xpos[body][[0, 2]], atol=1e-12
+        )
