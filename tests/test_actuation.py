@@ -1,6 +1,7 @@
 """Actuation for any joint motor: the controller speaks joint torques, the plant gets
 ``ctrl = torque / (gear x gain)``; checked against MuJoCo's own transmission."""
 
+import math
 from pathlib import Path
 
 import jax.numpy as jnp
@@ -137,3 +138,99 @@ def test_slide_refs_keep_world_positions(tmp_path):
         np.testing.assert_allclose(
             planar_leg.base_xz(base, d.qpos), d.xpos[body][[0, 2]], atol=1e-12
         )
+
+
+def _mirrored_axes(tmp_path):
+    """The free-pitch leg written with every hinge about -y (as dm_control's planar models
+    are), the keyframe's angles and the joint ranges negated: the same robot."""
+    xml = (MODELS / "planar_leg_free.xml").read_text()
+    n = xml.count('type="hinge" axis="0 1 0"')
+    assert n == 4
+    xml = xml.replace('type="hinge" axis="0 1 0"', 'type="hinge" axis="0 -1 0"')
+    for lo, hi in (("-2.0", "1.2"), ("0.2", "2.6"), ("-1.0", "1.0")):  # hip, knee, ankle
+        a = f'range="{lo} {hi}"'
+        assert xml.count(a) == 1
+        xml = xml.replace(a, f'range="{-float(hi):g} {-float(lo):g}"')
+    a = 'qpos="0 0 0 -0.5 1.0 -0.5"'
+    assert a in xml
+    xml = xml.replace(a, 'qpos="0 0 0 0.5 -1.0 0.5"')
+    path = tmp_path / "mirrored_leg.xml"
+    path.write_text(xml)
+    return mj.load_robot(path)
+
+
+def test_hinges_about_minus_y(tmp_path):
+    """Hinges about -y: the base pitch, the flat foot, the holdable points and the governor's
+    reference are those of the same leg written about +y."""
+    from mppi_jax.robots import planar_leg
+
+    robot, plain = _mirrored_axes(tmp_path), mj.load_robot("planar_leg_free")
+    assert robot.terms == "planar"  # the closed forms take the signs
+    # The same dynamics in mirrored coordinates: q' = S q, M' = S M S, h' = S h.
+    S = np.diag([1.0, 1.0, -1.0, -1.0, -1.0, -1.0])
+    q, qd = np.array(plain.q0) + [0.01, -0.02, 0.1, 0.2, -0.1, 0.05], np.linspace(-1, 1, 6)
+    t = mj.rigid_body_terms(plain, jnp.asarray(q), jnp.asarray(qd))
+    tm = mj.rigid_body_terms(robot, jnp.asarray(S @ q), jnp.asarray(S @ qd))
+    np.testing.assert_allclose(tm.M, S @ np.asarray(t.M) @ S, rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(tm.h, S @ np.asarray(t.h), rtol=1e-5, atol=1e-4)
+    base = planar_leg.planar_base(robot)
+    assert base.free_pitch and base.pitch_sign == -1.0
+    np.testing.assert_allclose(planar_leg.stance(robot), planar_leg.stance(plain), atol=1e-9)
+    # The flat-foot ankle: the same world pose as the +y leg's for the same world angles.
+    flat, flat0 = (
+        planar_leg.base.flat_ankle(robot, base),
+        planar_leg.base.flat_ankle(plain, planar_leg.planar_base(plain)),
+    )
+    assert flat(0.4, -0.8) == pytest.approx(-flat0(-0.4, 0.8))
+    # The base pitch the cost sees is the world pitch about +y.
+    q = np.array(robot.q0, float)
+    q[base.pitch] = 0.1  # about -y: the world pitch is -0.1
+    _, _, pitch, _ = planar_leg.base.base_state(base, jnp.asarray(q), jnp.zeros(robot.nv))
+    assert float(pitch) == pytest.approx(-0.1)
+    # Holdable points and the governor's projection: as on the +y leg.
+    goal = np.asarray(planar_leg.stance(plain)) + [0.0, 0.2]  # above the reach
+    np.testing.assert_allclose(
+        planar_leg.closest_point(robot, goal), planar_leg.closest_point(plain, goal), atol=1e-4
+    )
+    outs = []
+    for r in (robot, plain):
+        task = planar_leg.goal_task(r)
+        params = task.make_params(goal=goal)
+        ref, _ = task.plan(
+            params,
+            task.init(params, r.q0),
+            mj.State(jnp.asarray(r.q0), jnp.zeros(r.nv)),
+            mj.types.Horizon(steps=2, dt=0.005, step=0.005),
+        )
+        outs.append(np.asarray(ref[0]))
+    np.testing.assert_allclose(outs[0], outs[1], atol=1e-4)
+
+
+@pytest.mark.slow
+def test_minus_y_leg_reaches_task1(tmp_path):
+    """The -y leg with the family's defaults on MuJoCo's C plant: Task 1 within 5 mm."""
+    from mppi_jax.robots import planar_leg
+
+    robot = _mirrored_axes(tmp_path)
+    task = planar_leg.goal_task(robot)
+    ctrl = planar_leg.make_controller(robot, task)
+    params = ctrl.make_params(**planar_leg.scenario_params("reach", planar_leg.stance(robot)))
+    log = mj.sim.run_mujoco(ctrl, params, duration=3.0)
+    s = mj.sim.summarize(log, robot, task, params.task)
+    assert s["success"] and s["final_error"] < 5e-3 and s["contact_kept"], s
+
+
+def test_ranges_in_degrees(tmp_path):
+    """``<compiler angle="degree"/>``: MuJoCo compiles the ranges to radians, and the robot
+    is the one written in radians."""
+    xml = (MODELS / "planar_leg_free.xml").read_text()
+    xml = xml.replace('<compiler angle="radian"', '<compiler angle="degree"')
+    for lo, hi in (("-2.0", "1.2"), ("0.2", "2.6"), ("-1.0", "1.0")):
+        a = f'range="{lo} {hi}"'
+        assert xml.count(a) == 1
+        xml = xml.replace(a, f'range="{math.degrees(float(lo))!r} {math.degrees(float(hi))!r}"')
+    path = tmp_path / "degrees_leg.xml"
+    path.write_text(xml)
+    robot, plain = mj.load_robot(path), mj.load_robot("planar_leg_free")
+    np.testing.assert_allclose(robot.dof_range, plain.dof_range, atol=1e-12)
+    np.testing.assert_allclose(robot.q0, plain.q0)  # keyframes are in radians either way

@@ -16,7 +16,14 @@ import numpy as np
 
 from mppi_jax.robot import Robot
 
-__all__ = ["PlanarBase", "planar_base", "base_xz", "base_state", "why_not_planar_leg"]
+__all__ = [
+    "PlanarBase",
+    "planar_base",
+    "base_xz",
+    "base_state",
+    "flat_ankle",
+    "why_not_planar_leg",
+]
 
 
 class PlanarBase(NamedTuple):
@@ -25,6 +32,8 @@ class PlanarBase(NamedTuple):
     Attributes:
       x, z: dof indices (and position addresses) of the base slides along world x and z.
       pitch: dof index of the base pitch hinge, or -1 if the pitch is held.
+      pitch_sign: +1 if that hinge turns about +y, -1 about -y (the world pitch about +y is
+        ``pitch_sign x q[pitch]``).
       origin: world ``(x, z)`` of the base body when its slides' positions are zero (a slide's
         ``ref`` is where the body sits at the model's own position: ``origin + ref``).
     """
@@ -33,6 +42,7 @@ class PlanarBase(NamedTuple):
     z: int
     pitch: int
     origin: tuple[float, float]
+    pitch_sign: float = 1.0
 
     @property
     def free_pitch(self) -> bool:
@@ -55,8 +65,9 @@ def _find(robot: Robot) -> dict:
             found["x"] = dof
         elif kind == int(mujoco.mjtJoint.mjJNT_SLIDE) and np.allclose(axis, [0, 0, 1]):
             found["z"] = dof
-        elif kind == int(mujoco.mjtJoint.mjJNT_HINGE) and np.allclose(axis, [0, 1, 0]):
+        elif kind == int(mujoco.mjtJoint.mjJNT_HINGE) and np.allclose(np.abs(axis), [0, 1, 0]):
             found["pitch"] = dof
+            found["pitch_sign"] = float(np.sign(axis[1]))
     return found
 
 
@@ -94,6 +105,7 @@ def planar_base(robot: Robot) -> PlanarBase:
         z=found["z"],
         pitch=found.get("pitch", -1),
         origin=(float(d.xpos[body][0]) - ref[0], float(d.xpos[body][2]) - ref[1]),
+        pitch_sign=found.get("pitch_sign", 1.0),
     )
 
 
@@ -115,6 +127,38 @@ def base_state(base: PlanarBase, q: jax.Array, qd: jax.Array):
     p = base_xz(base, q)
     v = jnp.stack([qd[base.x], qd[base.z]])
     zero = jnp.zeros((), q.dtype)
-    pitch = q[base.pitch] if base.free_pitch else zero
-    pitch_rate = qd[base.pitch] if base.free_pitch else zero
+    sign = jnp.asarray(base.pitch_sign, q.dtype)
+    pitch = sign * q[base.pitch] if base.free_pitch else zero
+    pitch_rate = sign * qd[base.pitch] if base.free_pitch else zero
     return p, v, pitch, pitch_rate
+
+
+def flat_ankle(robot: Robot, base: PlanarBase):
+    """The ankle angle that keeps the foot as flat as at the stance keyframe.
+
+    The foot's world pitch is the signed sum of the hinge angles along the chain (base
+    pitch, hip, knee, ankle; each hinge about +y or -y), plus fixed offsets; it is flat when
+    that sum equals its value at the stance. Returns ``ankle(hip, knee, pitch=0)`` for
+    NumPy or jax numbers, ``pitch`` the world pitch of the base.
+
+    Raises:
+      ValueError: if the leg's three actuated joints are not hinges about +-y.
+    """
+    m = robot.mj_model
+    act = [int(i) for i in robot.actuated_dofs]
+    axes = np.round(m.jnt_axis[m.dof_jntid[act]], 9)
+    if len(act) != 3 or not np.allclose(np.abs(axes), [[0, 1, 0]] * 3):
+        raise ValueError(
+            f"{robot.name}: a planar leg needs three actuated hinges (hip, knee, ankle) about "
+            f"+y or -y; their axes are {axes.tolist()}."
+        )
+    s = [float(np.sign(a[1])) for a in axes]
+    q0 = robot.q0
+    c = sum(si * float(q0[i]) for si, i in zip(s, act))  # the base pitch is 0 at the stance
+    if base.free_pitch:
+        c += base.pitch_sign * float(q0[base.pitch])
+
+    def ankle(hip, knee, pitch=0.0):
+        return (c - pitch - s[0] * hip - s[1] * knee) / s[2]
+
+    return ankle

@@ -10,7 +10,8 @@ itself (Task 1 is unchanged); for an unreachable one it is a point inside the ho
 which MPPI approaches and settles on as it would on a reachable goal.
 
 The holdable set, in the leg's joint angles ``theta = (hip, knee)`` with the base pitch 0
-(the upright torso the cost asks for) and the ankle ``-(hip + knee)`` (the foot flat):
+(the upright torso the cost asks for) and the ankle that keeps the foot flat
+(:func:`mppi_jax.robots.planar_leg.base.flat_ankle`; ``-(hip + knee)`` on the shipped legs):
 
   - every joint at least ``joint_margin`` inside its range;
   - on a free-pitch base, the static ZMP (there: the centre of mass's x) at least
@@ -41,7 +42,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from mppi_jax import dynamics
-from mppi_jax.robots.planar_leg.base import PlanarBase, base_xz
+from mppi_jax.robots.planar_leg.base import PlanarBase, base_xz, flat_ankle
 
 __all__ = [
     "Projector",
@@ -113,16 +114,14 @@ def make_projector(robot, base: PlanarBase) -> Projector:
     free_pitch = base.free_pitch
     dtype = robot.dtype
     origin = np.asarray(base.origin)
-    # The flat-footed pose needs the three pitch angles to sum to zero: sum of the hinge
-    # axes' signs (all +y here) times the angles. Checked, not assumed.
-    axes = m.jnt_axis[jnt[act]]
-    if not np.allclose(axes, [[0, 1, 0]] * 3):
-        raise ValueError("the governor needs hip, knee and ankle hinges about +y.")
+    # The flat-footed pose (base pitch 0): the ankle from the hinges' signed sum.
+    flat = flat_ankle(robot, base)
 
     def pose(angles, foot_xz):
         h, k = angles[0], angles[1]
+        a = flat(h, k)
         # Assembled entry by entry (no scatter: on a GPU each is a kernel of its own).
-        at = {qadr[0]: h, qadr[1]: k, qadr[2]: -(h + k)}
+        at = {qadr[0]: h, qadr[1]: k, qadr[2]: a}
         zero = jnp.zeros((), dtype)
         q = jnp.stack([jnp.asarray(at.get(i, zero), dtype) for i in range(robot.nq)])
         com, frames = dynamics.com_and_frames(robot, q)  # slides (and pitch) at zero
@@ -130,7 +129,7 @@ def make_projector(robot, base: PlanarBase) -> Projector:
         shift = foot_xz - jnp.stack([s[0], s[2]])
         p = jnp.asarray(origin, dtype) + shift
         com_x = com[0] + shift[0]
-        return p, com_x, -(h + k)
+        return p, com_x, a
 
     def residuals(angles, goal, foot_xz, com_margin, joint_margin):
         p, com_x, ankle = pose(angles, foot_xz)

@@ -24,7 +24,7 @@ import mujoco
 import numpy as np
 
 from mppi_jax.robot import Robot
-from mppi_jax.robots.planar_leg.base import PlanarBase, base_xz
+from mppi_jax.robots.planar_leg.base import PlanarBase, base_xz, flat_ankle
 
 __all__ = ["SUPPORT_MARGIN", "closest_reachable", "static_feasible"]
 
@@ -42,9 +42,9 @@ def _pose(robot: Robot, base: PlanarBase, d, hip_knee, foot0, pitch=0.0):
     act = list(robot.actuated_dofs)
     q = np.zeros(m.nq)
     if base.free_pitch:
-        q[base.pitch] = pitch
+        q[base.pitch] = base.pitch_sign * pitch
     q[act[0]], q[act[1]] = hip_knee
-    q[act[2]] = -(pitch + hip_knee[0] + hip_knee[1])  # flat foot: the pitches sum to zero
+    q[act[2]] = flat_ankle(robot, base)(hip_knee[0], hip_knee[1], pitch)
     d.qpos[:] = q
     mujoco.mj_kinematics(m, d)
     sid = robot.contact_sites[0]
