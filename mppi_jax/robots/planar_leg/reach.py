@@ -36,15 +36,18 @@ __all__ = ["SUPPORT_MARGIN", "closest_reachable", "static_feasible"]
 SUPPORT_MARGIN = 0.02
 
 
-def _pose(robot: Robot, base: PlanarBase, d, hip_knee, foot0, pitch=0.0):
-    """Position ``q`` with the joint angles given and the foot at ``foot0``, flat."""
+def _pose(robot: Robot, base: PlanarBase, d, hip_knee, foot0, flat, pitch=0.0):
+    """Position ``q`` with the joint angles given and the foot at ``foot0``, flat.
+
+    ``flat`` is :func:`~mppi_jax.robots.planar_leg.base.flat_ankle` of the robot.
+    """
     m = robot.mj_model
     act = list(robot.actuated_dofs)
     q = np.zeros(m.nq)
     if base.free_pitch:
         q[base.pitch] = base.pitch_sign * pitch
     q[act[0]], q[act[1]] = hip_knee
-    q[act[2]] = flat_ankle(robot, base)(hip_knee[0], hip_knee[1], pitch)
+    q[act[2]] = flat(hip_knee[0], hip_knee[1], pitch)
     d.qpos[:] = q
     mujoco.mj_kinematics(m, d)
     sid = robot.contact_sites[0]
@@ -196,9 +199,11 @@ def closest_reachable(
         den = np.linalg.norm(r - gc) + np.linalg.norm(gc)
         return (r @ r - 2.0 * (r @ gc)) / den if den > 0 else 0.0
 
+    flat = flat_ankle(robot, base)
+
     def candidates(hs, ks):
         """Feasible grid poses, nearest first: all within ``tol`` of the nearest one."""
-        poses = [(h, k, _pose(robot, base, d, (h, k), foot0)) for h in hs for k in ks]
+        poses = [(h, k, _pose(robot, base, d, (h, k), foot0, flat)) for h in hs for k in ks]
         dists = np.array([excess(base_xz(base, q)) for _, _, q in poses])
         found = []
         for i in np.argsort(dists, kind="stable"):
