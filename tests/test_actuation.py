@@ -234,3 +234,18 @@ def test_ranges_in_degrees(tmp_path):
     robot, plain = mj.load_robot(path), mj.load_robot("planar_leg_free")
     np.testing.assert_allclose(robot.dof_range, plain.dof_range, atol=1e-12)
     np.testing.assert_allclose(robot.q0, plain.q0)  # keyframes are in radians either way
+
+
+def test_a_plant_step_that_does_not_divide_the_tick_names_the_fix(tmp_path):
+    from mppi_jax.sim.log import num_substeps
+
+    xml = (MODELS / "planar_leg_free.xml").read_text()
+    assert '<option timestep="0.001"' in xml
+    path = tmp_path / "odd_step.xml"
+    path.write_text(xml.replace('<option timestep="0.001"', '<option timestep="0.0015"'))
+    robot = mj.load_robot(path)
+    with pytest.raises(ValueError, match=r"timestep=...> to 0.00125 \(4 steps a tick\)") as e:
+        num_substeps(robot, 0.005)
+    assert "substeps=4" in str(e.value)
+    assert num_substeps(robot, 0.005, substeps=4) == 4
+    assert num_substeps(mj.load_robot("planar_leg_free"), 0.005) == 5

@@ -20,6 +20,7 @@ loop raises :class:`EpisodeInterrupted`, which carries the log of the ticks done
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import jax
@@ -287,9 +288,13 @@ def num_substeps(robot: Robot, dt: float, substeps: int | None = None) -> int:
         ratio = dt / h
         substeps = int(round(ratio))
         if substeps < 1 or abs(ratio - substeps) > 1e-6 * ratio:
+            k = max(1, int(math.ceil(ratio - 1e-9)))
             raise ValueError(
-                f"the control period {dt} s is not a whole number of plant steps of {h} s; "
-                "pass substeps= explicitly."
+                f"the control period {dt:g} s is not a whole number of the model's plant steps "
+                f"of {h:g} s ({ratio:.4g} of them): set the model's <option timestep=...> to "
+                f"{dt / k:.6g} ({k} steps a tick) or another divisor of {dt:g} s, or pass "
+                f"substeps={k} (a tick then covers {k * h:g} s of plant time while the "
+                f"controller assumes {dt:g} s)."
             )
     if int(substeps) != substeps or substeps < 1:
         raise ValueError(f"substeps={substeps!r} must be a positive integer.")
