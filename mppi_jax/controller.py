@@ -453,10 +453,12 @@ def make_controller(
 
     def observe(observer, ok, x0):
         """The disturbance estimate after this tick's measurement (``None`` when off)."""
-        if config.observer_time is None or observer is None:
+        if config.observer_time is None:
             return None
         d, qd_pred, predicted = observer
-        M = dynamics.rigid_body_terms(robot, x0.q, x0.qd).M
+        # M does not depend on qd: the terms at (q, 0) are the ones the holding torque's
+        # statics evaluate, so XLA computes them once for both.
+        M = dynamics.rigid_body_terms(robot, x0.q, jnp.zeros_like(x0.qd)).M
         gain = jnp.where(ok, predicted, 0.0) / config.observer_time
         mm = la.matmul if robot.linalg == "unrolled" else jnp.matmul
         d = d + gain * mm(M, x0.qd - qd_pred)
@@ -576,13 +578,12 @@ def make_controller(
             raise ValueError(
                 f"u has shape {jnp.shape(u)}; this controller needs ({T}, {robot.nu})."
             )
-        # The state's estimate as it stands (inspecting moves no observer).
-        _, x0, ref, _, tau_ff, frames, held, side, _ = prepare(
-            params.task, state.task, state.last_q, state.last_qd, None, q, qd
+        # The state's estimate as it stands: no prediction to compare with, so inspecting
+        # moves no observer.
+        still = (state.disturbance, state.qd_predicted, jnp.zeros_like(state.predicted))
+        _, x0, ref, _, tau_ff, frames, held, side, force = prepare(
+            params.task, state.task, state.last_q, state.last_qd, still, q, qd
         )
-        force = None if config.observer_time is None else state.disturbance
-        if force is not None:
-            tau_ff, _ = dynamics.static_torques(robot, x0.q, force)
         with_stops = config.joint_stops != "off"
         ctx = (params.task, tau_ff, frames, held, side, force)
         x, terms, zmp, fz = scan(ctx, x0, ref, u, with_stops, True)

@@ -254,6 +254,7 @@ def _validate_actuators(
         raise ValueError("model has no actuators: add <motor joint=.../> for each leg joint.")
     B = np.zeros((m.nv, m.nu))
     scale = np.ones(m.nu)
+    lim = np.full((m.nu, 2), [-np.inf, np.inf])
     dofs, qpos = [], []
     for i in range(m.nu):
         a = m.actuator(i)
@@ -287,10 +288,7 @@ def _validate_actuators(
             )
         B[dof, i] = 1.0
         scale[i] = gear * gain
-    lim = np.full((m.nu, 2), [-np.inf, np.inf])
-    for i in range(m.nu):
         force = np.array([-np.inf, np.inf])  # the actuator force, gain x ctrl
-        gear, gain = float(m.actuator_gear[i, 0]), float(m.actuator_gainprm[i, 0])
         if m.actuator_ctrllimited[i]:
             force = np.sort(m.actuator_ctrlrange[i] * gain)
         if m.actuator_forcelimited[i]:

@@ -154,8 +154,8 @@ def flat_ankle(robot: Robot, base: PlanarBase):
         )
     s = [float(np.sign(a[1])) for a in axes]
     q0 = robot.q0
-    c = sum(si * float(q0[i]) for si, i in zip(s, act))  # the base pitch is 0 at the stance
-    if base.free_pitch:
+    c = sum(si * float(q0[i]) for si, i in zip(s, act))
+    if base.free_pitch:  # the base's own pitch at the stance, as a world angle
         c += base.pitch_sign * float(q0[base.pitch])
 
     def ankle(hip, knee, pitch=0.0):
