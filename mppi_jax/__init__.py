@@ -4,7 +4,7 @@ The layers, bottom up: the robot (:mod:`.robot`), its contact-consistent dynamic
 (:mod:`.dynamics`, the poster's Eq 3) and contact quantities (:mod:`.contact`); generic MPPI
 (:mod:`.mppi`); cost terms (:mod:`.costs`) and the task seam (:mod:`.types`'s
 :class:`Task`, :mod:`.task`); the controller (:mod:`.controller`) and the low-level law
-(:mod:`.plant`, Eq 4); robot families with their defaults and tasks (:mod:`.robots`);
+(:mod:`.plant`, Eq 4); models written by others made ready (:mod:`.prepare`); robot families with their defaults and tasks (:mod:`.robots`);
 closed loops (:mod:`.sim`), sweeps (:mod:`.sweep`) and the command line (:mod:`.cli`).
 """
 
@@ -27,6 +27,7 @@ from mppi_jax.dynamics import (
     validate_state,
 )
 from mppi_jax.plant import PlantParams, eq4, make_plant_params
+from mppi_jax.prepare import Prepared, prepare_model
 from mppi_jax.robot import MODELS, Robot, load_robot, model_path
 from mppi_jax.task import add_terms
 from mppi_jax.types import ContactDynamics, Horizon, RigidBodyTerms, State, Step, Task
@@ -43,6 +44,7 @@ __all__ = [
     "ControllerState",
     "Horizon",
     "PlantParams",
+    "Prepared",
     "RigidBodyTerms",
     "Robot",
     "State",
@@ -61,6 +63,7 @@ __all__ = [
     "memory",
     "model_path",
     "mppi",
+    "prepare_model",
     "rigid_body_terms",
     "robots",
     "sim",

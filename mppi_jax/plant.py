@@ -18,11 +18,18 @@ import numpy as np
 
 from mppi_jax.robot import Robot
 
-__all__ = ["PlantParams", "KP", "KD", "make_plant_params", "eq4", "clip_torque", "to_ctrl"]
+__all__ = ["PlantParams", "KP", "KD", "KP_PER_LIMIT", "KD_TIME", "make_plant_params", "eq4", "clip_torque", "to_ctrl"]
 
-#: The default Eq 4 gains of a 3-joint leg (hip, knee, ankle) [N m/rad], [N m s/rad].
+#: The default Eq 4 gains of a 3-joint leg (hip, knee, ankle) [N m/rad], [N m s/rad]: those
+#: of :data:`KP_PER_LIMIT` and :data:`KD_TIME` on the shipped legs (80, 80, 40 N m motors).
 KP = (30.0, 30.0, 15.0)
 KD = (1.0, 1.0, 0.5)
+#: Any robot's default proportional gain per N m of its motor's torque limit [1/rad]: a
+#: position error of 1 / 0.375 = 2.7 rad would saturate the motor, so the feedforward
+#: ``tau*`` does the work and the gain only holds the joint near ``q_des``.
+KP_PER_LIMIT = 0.375
+#: Any robot's default damping gain per unit of its proportional gain [s]: ``Kd = Kp x`` this.
+KD_TIME = 1.0 / 30.0
 
 
 class PlantParams(NamedTuple):
@@ -40,21 +47,24 @@ class PlantParams(NamedTuple):
 def make_plant_params(robot: Robot, kp=None, kd=None) -> PlantParams:
     """Validated Eq 4 gains: a number for every joint or one per actuator.
 
-    The defaults are :data:`KP` and :data:`KD` for a 3-actuator robot; other robots must
-    give their gains.
+    The defaults scale with each motor's torque limit (:data:`KP_PER_LIMIT`,
+    :data:`KD_TIME`): :data:`KP` and :data:`KD` on the shipped legs.
 
     Raises:
-      ValueError: naming a gain that is negative, not finite, or of the wrong length.
+      ValueError: naming a gain that is negative, not finite, or of the wrong length; or, for
+        the defaults, a motor without a finite torque limit (pass the gains).
     """
+    limit = np.abs(robot.tau_limits).min(axis=1)
     out = {}
-    for name, v, default in (("kp", kp, KP), ("kd", kd, KD)):
+    for name, v, per in (("kp", kp, KP_PER_LIMIT), ("kd", kd, KP_PER_LIMIT * KD_TIME)):
         if v is None:
-            if robot.nu != len(default):
+            if not np.all(np.isfinite(limit) & (limit > 0)):
                 raise ValueError(
-                    f"{name}: no default for {robot.nu} actuators (the defaults are for a "
-                    f"3-joint leg): pass {name} (a number or one per actuator)."
+                    f"{name}: the default scales with the motors' torque limits, and "
+                    f"{robot.tau_limits.tolist()} has one that is not finite and nonzero: "
+                    f"pass {name} (a number or one per actuator), or set ctrlrange."
                 )
-            v = default
+            v = per * limit
         if isinstance(v, (bool, np.bool_)):
             raise ValueError(f"{name}={v!r} must be a number or {robot.nu} numbers, not a bool.")
         a = np.asarray(v, dtype=float)

@@ -227,8 +227,9 @@ def _site_id(m: mujoco.MjModel, name: str, role: str) -> int:
         have = [m.site(i).name for i in range(m.nsite)]
         raise ValueError(
             f"the model has no site {name!r} for the {role}; "
-            f"its sites are {have}. Add <site name={name!r}/> to the foot body or pass "
-            f"another name."
+            f"its sites are {have}. Add <site name={name!r}/> to the foot body, pass "
+            "another name, or let mppi_jax.prepare_model infer the sites from the foot's "
+            "geometry (mppi-leg check-model FILE shows what it infers)."
         )
     if m.site_bodyid[sid] == 0:
         raise ValueError(f"site {name!r} ({role}) is on the world body; it must be on the robot.")
@@ -313,7 +314,7 @@ def _dof_range(m: mujoco.MjModel) -> np.ndarray:
 
 
 def load_robot(
-    path: str | os.PathLike = "planar_leg",
+    path: str | os.PathLike | mujoco.MjModel = "planar_leg",
     *,
     contact_sites: Sequence[str] = ("foot",),
     support_sites: tuple[str, str] = ("heel", "toe"),
@@ -329,7 +330,9 @@ def load_robot(
     for a float64 robot.
 
     Args:
-      path: MJCF file, or the short name of a shipped model (see :data:`MODELS`).
+      path: MJCF file, or the short name of a shipped model (see :data:`MODELS`); or a
+        model made ready by :func:`mppi_jax.prepare.prepare_model` (its sites and keyframe
+        by the default names), or a compiled ``mujoco.MjModel``.
       contact_sites: names of the sites whose frames the stance contact holds still.
       support_sites: ``(heel, toe)`` site names bounding the sole along the first contact
         frame's x axis (the support region of the ZMP).
@@ -353,9 +356,15 @@ def load_robot(
         on an unknown option (the message names the choices) and on ``terms="planar"`` for a
         model that is not a planar tree (it says why not).
     """
-    path = model_path(str(path))
-    m = mujoco.MjModel.from_xml_path(str(path))
-    name = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_MODEL, 0) or path.stem
+    if isinstance(path, mujoco.MjModel):
+        m = path
+        name = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_MODEL, 0) or "model"
+    elif hasattr(path, "model") and hasattr(path, "notes"):  # a mppi_jax.prepare.Prepared
+        m, name = path.model, path.name
+    else:
+        path = model_path(str(path))
+        m = mujoco.MjModel.from_xml_path(str(path))
+        name = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_MODEL, 0) or path.stem
 
     for j in range(m.njnt):
         if int(m.jnt_type[j]) in (int(mujoco.mjtJoint.mjJNT_FREE), int(mujoco.mjtJoint.mjJNT_BALL)):
@@ -379,7 +388,7 @@ def load_robot(
         if k < 0:
             raise ValueError(
                 f"model has no keyframe {keyframe!r}: add <key name={keyframe!r} qpos=.../> "
-                "with the stance pose."
+                "with the stance pose, or let mppi_jax.prepare_model search for one."
             )
     else:
         k = int(keyframe)

@@ -22,6 +22,8 @@ __all__ = [
     "base_xz",
     "base_state",
     "flat_ankle",
+    "leg_joints",
+    "stance_pose",
     "why_not_planar_leg",
 ]
 
@@ -36,6 +38,9 @@ class PlanarBase(NamedTuple):
         ``pitch_sign x q[pitch]``).
       origin: world ``(x, z)`` of the base body when its slides' positions are zero (a slide's
         ``ref`` is where the body sits at the model's own position: ``origin + ref``).
+      pitch0: the base's world pitch at the stance keyframe [rad] (0 on the shipped legs; a
+        hopper whose knee bends the way its hip does stands with its torso leaning). The
+        family's pitch is measured from it (:func:`base_state`).
     """
 
     x: int
@@ -43,6 +48,7 @@ class PlanarBase(NamedTuple):
     pitch: int
     origin: tuple[float, float]
     pitch_sign: float = 1.0
+    pitch0: float = 0.0
 
     @property
     def free_pitch(self) -> bool:
@@ -100,12 +106,15 @@ def planar_base(robot: Robot) -> PlanarBase:
     mujoco.mj_kinematics(m, d)  # at qpos0: each slide at its ref (0 unless the model sets one)
     body = int(m.jnt_bodyid[m.dof_jntid[found["x"]]])
     ref = [float(m.qpos0[m.jnt_qposadr[m.dof_jntid[found[k]]]]) for k in ("x", "z")]
+    pitch = found.get("pitch", -1)
+    sign = found.get("pitch_sign", 1.0)
     return PlanarBase(
         x=found["x"],
         z=found["z"],
-        pitch=found.get("pitch", -1),
+        pitch=pitch,
         origin=(float(d.xpos[body][0]) - ref[0], float(d.xpos[body][2]) - ref[1]),
-        pitch_sign=found.get("pitch_sign", 1.0),
+        pitch_sign=sign,
+        pitch0=sign * float(robot.q0[pitch]) if pitch >= 0 else 0.0,
     )
 
 
@@ -122,43 +131,73 @@ def base_xz(base: PlanarBase, q):
 def base_state(base: PlanarBase, q: jax.Array, qd: jax.Array):
     """Base position ``(2,)``, velocity ``(2,)``, pitch and pitch rate of one state (traced).
 
-    The pitch and its rate are 0 where the pitch is held.
+    The pitch is the world pitch from the stance's (``PlanarBase.pitch0``); it and its rate
+    are 0 where the pitch is held.
     """
     p = base_xz(base, q)
     v = jnp.stack([qd[base.x], qd[base.z]])
     zero = jnp.zeros((), q.dtype)
     sign = jnp.asarray(base.pitch_sign, q.dtype)
-    pitch = sign * q[base.pitch] if base.free_pitch else zero
+    pitch = sign * q[base.pitch] - base.pitch0 if base.free_pitch else zero
     pitch_rate = sign * qd[base.pitch] if base.free_pitch else zero
     return p, v, pitch, pitch_rate
+
+
+def leg_joints(robot: Robot) -> tuple[int, int, int]:
+    """The dofs of the leg's (hip, knee, ankle): the last three actuated hinges to the foot.
+
+    Actuated hinges before them on the chain from the base (a waist, say) are held at their
+    stance angles by the family's statics (:func:`stance_pose`).
+
+    Raises:
+      ValueError: if fewer than three actuated hinges about +-y lead to the foot.
+    """
+    m = robot.mj_model
+    actuated = set(int(i) for i in robot.actuated_dofs)
+    chain, body = [], int(m.site_bodyid[robot.contact_sites[0]])
+    while body > 0:
+        chain = [int(m.jnt_dofadr[j]) for j in range(m.njnt) if int(m.jnt_bodyid[j]) == body] + chain
+        body = int(m.body_parentid[body])
+    leg = [i for i in chain if i in actuated]
+    axes = np.round(m.jnt_axis[m.dof_jntid[leg[-3:]]], 9) if leg else np.zeros((0, 3))
+    if len(leg) < 3 or not np.allclose(np.abs(axes), [[0, 1, 0]] * 3):
+        raise ValueError(
+            f"{robot.name}: a planar leg needs three actuated hinges (hip, knee, ankle) about "
+            f"+y or -y on the way to its foot; their axes are {axes.tolist()}."
+        )
+    return tuple(leg[-3:])
+
+
+def stance_pose(robot: Robot, base: PlanarBase) -> np.ndarray:
+    """The stance keyframe with the base slides at zero: what the statics vary the leg of."""
+    q = np.array(robot.q0, dtype=float)
+    q[base.x] = 0.0
+    q[base.z] = 0.0
+    return q
 
 
 def flat_ankle(robot: Robot, base: PlanarBase):
     """The ankle angle that keeps the foot as flat as at the stance keyframe.
 
     The foot's world pitch is the signed sum of the hinge angles along the chain (base
-    pitch, hip, knee, ankle; each hinge about +y or -y), plus fixed offsets; it is flat when
-    that sum equals its value at the stance. Returns ``ankle(hip, knee, pitch=0)`` for
-    NumPy or jax numbers, ``pitch`` the world pitch of the base.
+    pitch, hip, knee, ankle, and any other hinge, held at its stance angle; each about +y
+    or -y), plus fixed offsets; it is flat when that sum equals its value at the stance.
+    Returns ``ankle(hip, knee, pitch=None)`` for NumPy or jax numbers, ``pitch`` the world
+    pitch of the base (None: the stance's, ``base.pitch0``).
 
     Raises:
-      ValueError: if the leg's three actuated joints are not hinges about +-y.
+      ValueError: as :func:`leg_joints`.
     """
     m = robot.mj_model
-    act = [int(i) for i in robot.actuated_dofs]
-    axes = np.round(m.jnt_axis[m.dof_jntid[act]], 9)
-    if len(act) != 3 or not np.allclose(np.abs(axes), [[0, 1, 0]] * 3):
-        raise ValueError(
-            f"{robot.name}: a planar leg needs three actuated hinges (hip, knee, ankle) about "
-            f"+y or -y; their axes are {axes.tolist()}."
-        )
-    s = [float(np.sign(a[1])) for a in axes]
+    act = leg_joints(robot)
+    s = [float(np.sign(m.jnt_axis[m.dof_jntid[i]][1])) for i in act]
     q0 = robot.q0
     c = sum(si * float(q0[i]) for si, i in zip(s, act))
     if base.free_pitch:  # the base's own pitch at the stance, as a world angle
-        c += base.pitch_sign * float(q0[base.pitch])
+        c += base.pitch0
 
-    def ankle(hip, knee, pitch=0.0):
+    def ankle(hip, knee, pitch=None):
+        pitch = base.pitch0 if pitch is None else pitch
         return (c - pitch - s[0] * hip - s[1] * knee) / s[2]
 
     return ankle

@@ -42,7 +42,13 @@ import jax.numpy as jnp
 import numpy as np
 
 from mppi_jax import dynamics
-from mppi_jax.robots.planar_leg.base import PlanarBase, base_xz, flat_ankle
+from mppi_jax.robots.planar_leg.base import (
+    PlanarBase,
+    base_xz,
+    flat_ankle,
+    leg_joints,
+    stance_pose,
+)
 
 __all__ = [
     "Projector",
@@ -103,9 +109,7 @@ def make_projector(robot, base: PlanarBase) -> Projector:
       base: its :class:`mppi_jax.robots.planar_leg.base.PlanarBase`.
     """
     m = robot.mj_model
-    act = [int(i) for i in robot.actuated_dofs]
-    if len(act) != 3:
-        raise ValueError(f"the governor needs a 3-joint planar leg; {robot.name} has {len(act)}.")
+    act = list(leg_joints(robot))  # hip, knee, ankle; any other joint at its stance angle
     jnt = m.dof_jntid
     q_lo, q_hi = robot.dof_range[act, 0], robot.dof_range[act, 1]
     qadr = [int(m.jnt_qposadr[jnt[i]]) for i in act]
@@ -114,17 +118,18 @@ def make_projector(robot, base: PlanarBase) -> Projector:
     free_pitch = base.free_pitch
     dtype = robot.dtype
     origin = np.asarray(base.origin)
-    # The flat-footed pose (base pitch 0): the ankle from the hinges' signed sum.
+    # The flat-footed pose (the base pitch and any other joint as at the stance): the ankle
+    # from the hinges' signed sum.
     flat = flat_ankle(robot, base)
+    template = stance_pose(robot, base)
 
     def pose(angles, foot_xz):
         h, k = angles[0], angles[1]
         a = flat(h, k)
         # Assembled entry by entry (no scatter: on a GPU each is a kernel of its own).
         at = {qadr[0]: h, qadr[1]: k, qadr[2]: a}
-        zero = jnp.zeros((), dtype)
-        q = jnp.stack([jnp.asarray(at.get(i, zero), dtype) for i in range(robot.nq)])
-        com, frames = dynamics.com_and_frames(robot, q)  # slides (and pitch) at zero
+        q = jnp.stack([jnp.asarray(at.get(i, template[i]), dtype) for i in range(robot.nq)])
+        com, frames = dynamics.com_and_frames(robot, q)  # slides at zero
         s = frames[site][0]
         shift = foot_xz - jnp.stack([s[0], s[2]])
         p = jnp.asarray(origin, dtype) + shift

@@ -5,8 +5,9 @@ engine (``mj_kinematics``, ``mj_comPos``, ``mj_rne`` for the gravity forces, ``m
 
 A pose is *feasible* when
   - the foot's contact frame is where it stands at the stance keyframe, flat (its pitch 0);
-  - every joint is inside its range (and the base pitch, on the free-pitch leg, is zero: the
-    upright torso the controller's cost asks for);
+  - every joint is inside its range (and the base pitch, on the free-pitch leg, is the
+    stance's: the torso the controller's cost asks for; any joint besides the hip, knee and
+    ankle, a waist say, is at its stance angle too);
   - some torques within the actuator limits hold it still with the stance contact: the
     equilibrium ``B tau + Jc^T lam = g(q)`` has a solution with the normal force positive,
     the ZMP ``-my / fz`` inside the sole and ``|fx| <= mu fz``.
@@ -24,7 +25,13 @@ import mujoco
 import numpy as np
 
 from mppi_jax.robot import Robot
-from mppi_jax.robots.planar_leg.base import PlanarBase, base_xz, flat_ankle
+from mppi_jax.robots.planar_leg.base import (
+    PlanarBase,
+    base_xz,
+    flat_ankle,
+    leg_joints,
+    stance_pose,
+)
 
 __all__ = ["SUPPORT_MARGIN", "closest_reachable", "static_feasible"]
 
@@ -36,16 +43,17 @@ __all__ = ["SUPPORT_MARGIN", "closest_reachable", "static_feasible"]
 SUPPORT_MARGIN = 0.02
 
 
-def _pose(robot: Robot, base: PlanarBase, d, hip_knee, foot0, flat, pitch=0.0):
+def _pose(robot: Robot, base: PlanarBase, d, hip_knee, foot0, flat, pitch=None):
     """Position ``q`` with the joint angles given and the foot at ``foot0``, flat.
 
-    ``flat`` is :func:`~mppi_jax.robots.planar_leg.base.flat_ankle` of the robot.
+    ``flat`` is :func:`~mppi_jax.robots.planar_leg.base.flat_ankle` of the robot; the base
+    pitch (world, None: the stance's) and any joint besides the leg's as at the stance.
     """
     m = robot.mj_model
-    act = list(robot.actuated_dofs)
-    q = np.zeros(m.nq)
+    act = list(leg_joints(robot))
+    q = stance_pose(robot, base)
     if base.free_pitch:
-        q[base.pitch] = base.pitch_sign * pitch
+        q[base.pitch] = base.pitch_sign * (base.pitch0 if pitch is None else pitch)
     q[act[0]], q[act[1]] = hip_knee
     q[act[2]] = flat(hip_knee[0], hip_knee[1], pitch)
     d.qpos[:] = q
@@ -155,7 +163,7 @@ def closest_reachable(
     """Closest feasible base position (world ``(x, z)``) to ``goal``, and its pose.
 
     Args:
-      robot: a planar leg (three hinge joints hip, knee, ankle about y, in actuator order).
+      robot: a planar leg (its hip, knee and ankle: :func:`~mppi_jax.robots.planar_leg.base.leg_joints`).
       base: its :class:`mppi_jax.robots.planar_leg.base.PlanarBase`.
       goal: the base goal world ``(x, z)`` [m].
       mu: friction coefficient the foot may use.
@@ -185,7 +193,7 @@ def closest_reachable(
     goal = np.asarray(goal, dtype=float)
     if goal.shape != (2,) or not np.all(np.isfinite(goal)):
         raise ValueError(f"goal={goal.tolist()} must be a finite base position (x, z) [m].")
-    act = list(robot.actuated_dofs)
+    act = list(leg_joints(robot))
     rng = [m.jnt_range[m.dof_jntid[i]] for i in act[:2]]
     # Distances are ranked by how much farther than the stance base a pose is from the goal:
     # |p - g| - |c - g| = (|p - c|^2 - 2 (p - c).(g - c)) / (|p - g| + |c - g|), which keeps
