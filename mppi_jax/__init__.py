@@ -4,7 +4,8 @@ The layers, bottom up: the robot (:mod:`.robot`), its contact-consistent dynamic
 (:mod:`.dynamics`, the poster's Eq 3) and contact quantities (:mod:`.contact`); generic MPPI
 (:mod:`.mppi`); cost terms (:mod:`.costs`) and the task seam (:mod:`.types`'s
 :class:`Task`, :mod:`.task`); the controller (:mod:`.controller`) and the low-level law
-(:mod:`.plant`, Eq 4); models written by others made ready (:mod:`.prepare`); robot families with their defaults and tasks (:mod:`.robots`);
+(:mod:`.plant`, Eq 4); models written by others made ready (:mod:`.prepare`);
+robot families with their defaults and tasks (:mod:`.robots`);
 closed loops (:mod:`.sim`), sweeps (:mod:`.sweep`) and the command line (:mod:`.cli`).
 """
 

@@ -18,7 +18,17 @@ import numpy as np
 
 from mppi_jax.robot import Robot
 
-__all__ = ["PlantParams", "KP", "KD", "KP_PER_LIMIT", "KD_TIME", "make_plant_params", "eq4", "clip_torque", "to_ctrl"]
+__all__ = [
+    "PlantParams",
+    "KP",
+    "KD",
+    "KP_PER_LIMIT",
+    "KD_TIME",
+    "make_plant_params",
+    "eq4",
+    "clip_torque",
+    "to_ctrl",
+]
 
 #: The default Eq 4 gains of a 3-joint leg (hip, knee, ankle) [N m/rad], [N m s/rad]: those
 #: of :data:`KP_PER_LIMIT` and :data:`KD_TIME` on the shipped legs (80, 80, 40 N m motors).

@@ -326,7 +326,7 @@ def _holding(m: mujoco.MjModel, q: np.ndarray, site: int, heel: float, toe: floa
     B[actuated, range(m.nu)] = 1.0
     A = np.hstack([B, Jc.T])
     x = np.linalg.lstsq(A, h, rcond=None)[0]
-    tau, (fx, fz, my) = x[: m.nu], x[m.nu :]
+    tau, (_, fz, my) = x[: m.nu], x[m.nu :]
     why = []
     if not fz > 0:
         why.append(f"normal force {fz:.3g} N is not positive")
@@ -391,8 +391,8 @@ def prepare_model(
     m = spec.compile()
     notes: list[str] = []
     name = spec.modelname or path.stem
-    O = mujoco.mjtObj
-    k = mujoco.mj_name2id(m, O.mjOBJ_KEY, keyframe)
+    obj = mujoco.mjtObj
+    k = mujoco.mj_name2id(m, obj.mjOBJ_KEY, keyframe)
     d = mujoco.MjData(m)
     if k >= 0:
         mujoco.mj_resetDataKeyframe(m, d, k)
@@ -400,16 +400,15 @@ def prepare_model(
     mujoco.mj_kinematics(m, d)
     q_ref = d.qpos.copy()
 
-    have_sites = [_has(m, O.mjOBJ_SITE, s) for s in (contact_site, *support_sites)]
+    have_sites = [_has(m, obj.mjOBJ_SITE, s) for s in (contact_site, *support_sites)]
     if all(have_sites):
-        notes.append(f"sites {contact_site!r}, {support_sites[0]!r}, {support_sites[1]!r}: the model's")
-        sid = mujoco.mj_name2id(m, O.mjOBJ_SITE, contact_site)
+        names = ", ".join(repr(s) for s in (contact_site, *support_sites))
+        notes.append(f"sites {names}: the model's")
+        sid = mujoco.mj_name2id(m, obj.mjOBJ_SITE, contact_site)
         foot = int(m.site_bodyid[sid])
         R = d.site_xmat[sid].reshape(3, 3)
-        xs = [
-            float((R.T @ (d.site_xpos[mujoco.mj_name2id(m, O.mjOBJ_SITE, s)] - d.site_xpos[sid]))[0])
-            for s in support_sites
-        ]
+        ends = [d.site_xpos[mujoco.mj_name2id(m, obj.mjOBJ_SITE, s)] for s in support_sites]
+        xs = [float((R.T @ (e - d.site_xpos[sid]))[0]) for e in ends]
         heel, toe = min(xs), max(xs)
         mid_foot = None
     elif any(have_sites):
@@ -440,7 +439,7 @@ def prepare_model(
 
     _control_step(spec, m, control_dt, notes)
     m2 = spec.compile()  # with the sites: the stance search and the check need them
-    sid = mujoco.mj_name2id(m2, O.mjOBJ_SITE, contact_site)
+    sid = mujoco.mj_name2id(m2, obj.mjOBJ_SITE, contact_site)
     if k < 0:
         if mid_foot is None:
             R = d.xmat[foot].reshape(3, 3)
@@ -450,12 +449,14 @@ def prepare_model(
         q = _search_stance(st, notes)
         spec.add_key(name=keyframe, qpos=q)
         m2 = spec.compile()
-        k = mujoco.mj_name2id(m2, O.mjOBJ_KEY, keyframe)
+        k = mujoco.mj_name2id(m2, obj.mjOBJ_KEY, keyframe)
     q = m2.key_qpos[k].copy()
     why = _holding(m2, q, sid, heel, toe)
     if why:
         raise ValueError(f"the stance {keyframe!r} is not statically holdable: {'; '.join(why)}.")
-    notes.append("stance: statically holdable (normal force > 0, ZMP on the sole, torques in limits)")
+    notes.append(
+        "stance: statically holdable (normal force > 0, ZMP on the sole, torques in limits)"
+    )
     return Prepared(
         model=m2,
         xml=spec.to_xml(),

@@ -156,7 +156,8 @@ def leg_joints(robot: Robot) -> tuple[int, int, int]:
     actuated = set(int(i) for i in robot.actuated_dofs)
     chain, body = [], int(m.site_bodyid[robot.contact_sites[0]])
     while body > 0:
-        chain = [int(m.jnt_dofadr[j]) for j in range(m.njnt) if int(m.jnt_bodyid[j]) == body] + chain
+        here = [int(m.jnt_dofadr[j]) for j in range(m.njnt) if int(m.jnt_bodyid[j]) == body]
+        chain = here + chain
         body = int(m.body_parentid[body])
     leg = [i for i in chain if i in actuated]
     axes = np.round(m.jnt_axis[m.dof_jntid[leg[-3:]]], 9) if leg else np.zeros((0, 3))

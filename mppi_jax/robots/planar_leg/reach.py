@@ -163,7 +163,8 @@ def closest_reachable(
     """Closest feasible base position (world ``(x, z)``) to ``goal``, and its pose.
 
     Args:
-      robot: a planar leg (its hip, knee and ankle: :func:`~mppi_jax.robots.planar_leg.base.leg_joints`).
+      robot: a planar leg (its hip, knee and ankle:
+        :func:`~mppi_jax.robots.planar_leg.base.leg_joints`).
       base: its :class:`mppi_jax.robots.planar_leg.base.PlanarBase`.
       goal: the base goal world ``(x, z)`` [m].
       mu: friction coefficient the foot may use.
