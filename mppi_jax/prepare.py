@@ -34,7 +34,7 @@ from typing import NamedTuple
 import mujoco
 import numpy as np
 
-__all__ = ["Prepared", "prepare_model", "STANCE_HEIGHT", "CONTROL_DT"]
+__all__ = ["Prepared", "prepare_model", "packaged_model", "STANCE_HEIGHT", "CONTROL_DT"]
 
 #: The searched stance's base height, as a fraction of the base's height above the ground
 #: with the leg's joints at the reference pose (straight, on most models): a knee bent
@@ -73,6 +73,31 @@ class Prepared(NamedTuple):
         from mppi_jax.files import write_atomic
 
         write_atomic(path, self.xml)
+
+
+def packaged_model(package: str, file: str) -> str:
+    """The path of an MJCF file that an installed Python distribution ships.
+
+    The package is not imported: its files are found through its installed metadata.
+    Example: ``packaged_model("gymnasium", "gymnasium/envs/mujoco/assets/hopper.xml")``,
+    ``packaged_model("dm_control", "dm_control/suite/hopper.xml")``.
+
+    Raises:
+      FileNotFoundError: if the distribution is not installed or lacks the file (the message
+        says which, and how to install it).
+    """
+    import importlib.metadata
+
+    try:
+        dist = importlib.metadata.distribution(package)
+    except importlib.metadata.PackageNotFoundError:
+        raise FileNotFoundError(
+            f"{package} is not installed: pip install {package} (or mppi_jax's models extra)"
+        ) from None
+    path = dist.locate_file(file)
+    if not os.path.isfile(path):
+        raise FileNotFoundError(f"{package} {dist.version} has no file {file!r}")
+    return str(path)
 
 
 def _has(m: mujoco.MjModel, kind, name: str) -> bool:
@@ -294,10 +319,15 @@ def _search_stance(st: _Stance, notes: list) -> np.ndarray:
             break
         u, r = u_new, r_new
     if np.max(np.abs(r)) > 1e-5:
+        ranges = ", ".join(
+            f"{m.joint(j).name} [{a:.3g}, {b:.3g}]" for j, a, b in zip(st.free_joints, lo, hi)
+        )
         raise ValueError(
             f"no stance found with the foot flat, the base at {STANCE_HEIGHT:g} of its "
-            f"straight height and the centre of mass over the sole (residual {r.tolist()}) "
-            "inside the joint ranges: add a stance keyframe."
+            f"straight height and the centre of mass over the sole (residual "
+            f"{np.round(r, 4).tolist()} m) inside the joint ranges ({ranges} rad; an MJCF "
+            "without <compiler angle=\"radian\"/> reads its ranges in degrees): add a "
+            "stance keyframe."
         )
     names = [m.joint(j).name for j in st.free_joints]
     q = st.pose(u)
@@ -346,7 +376,7 @@ def _holding(m: mujoco.MjModel, q: np.ndarray, site: int, heel: float, toe: floa
 def _control_step(spec: mujoco.MjSpec, m: mujoco.MjModel, control_dt: float, notes: list):
     dt = float(m.opt.timestep)
     n = control_dt / dt
-    if abs(n - round(n)) < 1e-6 * max(n, 1.0):
+    if abs(n - round(n)) < 1e-5 * max(n, 1.0):  # as mppi_jax.sim.log.num_substeps
         return
     k = math.ceil(n)
     spec.option.timestep = control_dt / k
@@ -400,6 +430,8 @@ def prepare_model(
     mujoco.mj_kinematics(m, d)
     q_ref = d.qpos.copy()
 
+    if foot_body is not None:
+        _foot_body(m, d, foot_body, notes)  # a name that is not a body is an error, always
     have_sites = [_has(m, obj.mjOBJ_SITE, s) for s in (contact_site, *support_sites)]
     if all(have_sites):
         names = ", ".join(repr(s) for s in (contact_site, *support_sites))

@@ -106,6 +106,8 @@ class Robot:
       jcdot: how the MJX path gets ``Jcdot qd``: ``"analytic"`` or ``"jvp"``.
       planar_tree: the planar tree's static description where ``terms == "planar"``, else
         None (built once at load, not at every trace).
+      source_xml: the MJCF of a model made ready by :func:`mppi_jax.prepare_model` (what the
+        viewer builds its scene from), else None: the model is its file.
     """
 
     mj_model: mujoco.MjModel
@@ -133,6 +135,7 @@ class Robot:
     linalg: str
     jcdot: str
     planar_tree: PlanarTree | None
+    source_xml: str | None = None
 
     @property
     def nc(self) -> int:
@@ -356,11 +359,12 @@ def load_robot(
         on an unknown option (the message names the choices) and on ``terms="planar"`` for a
         model that is not a planar tree (it says why not).
     """
+    source_xml = None
     if isinstance(path, mujoco.MjModel):
         m = path
         name = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_MODEL, 0) or "model"
     elif hasattr(path, "model") and hasattr(path, "notes"):  # a mppi_jax.prepare.Prepared
-        m, name = path.model, path.name
+        m, name, source_xml = path.model, path.name, path.xml
     else:
         path = model_path(str(path))
         m = mujoco.MjModel.from_xml_path(str(path))
@@ -470,4 +474,5 @@ def load_robot(
         linalg=linalg,
         jcdot=jcdot,
         planar_tree=tree,
+        source_xml=source_xml,
     )

@@ -32,17 +32,40 @@ def pytest_sessionfinish(session, exitstatus):
 
 MODELS = ("planar_leg", "planar_leg_free")
 DTYPES = ("float32", "float64")
+#: Planar models written by others, shipped inside Python packages (the models extra, in
+#: dev): (distribution, file). Read from the installed package, made ready by
+#: mppi_jax.prepare_model; tests on them skip where the package is not installed.
+OTHERS = {
+    "dm_control_hopper": ("dm_control", "dm_control/suite/hopper.xml"),
+    "gymnasium_hopper": ("gymnasium", "gymnasium/envs/mujoco/assets/hopper.xml"),
+}
+#: Every robot whose physics is checked against MuJoCo C.
+ALL_MODELS = MODELS + tuple(OTHERS)
+
+
+def other_model(name: str) -> str:
+    """The installed file of a model in :data:`OTHERS` (skips the test if not installed)."""
+    try:
+        return mj.prepare.packaged_model(*OTHERS[name])
+    except FileNotFoundError as e:
+        pytest.skip(str(e))
+
+
+class _Robots(dict):
+    """Robots keyed by (model name, dtype name), each loaded on first use."""
+
+    def __missing__(self, key):
+        name, dtype = key
+        with jax.enable_x64(dtype == "float64"):
+            robot = mj.load_robot(mj.prepare_model(other_model(name)) if name in OTHERS else name)
+        self[key] = robot
+        return robot
 
 
 @pytest.fixture(scope="session")
 def robots():
     """Robots keyed by (model name, dtype name); float64 ones are loaded under x64."""
-    out = {}
-    for name in MODELS:
-        out[name, "float32"] = mj.load_robot(name)
-        with jax.enable_x64(True):
-            out[name, "float64"] = mj.load_robot(name)
-    return out
+    return _Robots()
 
 
 def random_states(robot, n, seed=0, spread=0.4, speed=1.0):

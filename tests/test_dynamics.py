@@ -18,7 +18,7 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 import pytest
-from conftest import DTYPES, MODELS, random_states
+from conftest import ALL_MODELS, DTYPES, MODELS, random_states
 
 import mppi_jax as mj
 from mppi_jax.dynamics import com_and_frames, mjx_terms
@@ -81,7 +81,7 @@ def _backend_compiles():
 
 
 @pytest.mark.parametrize("dtype", DTYPES)
-@pytest.mark.parametrize("name", MODELS)
+@pytest.mark.parametrize("name", ALL_MODELS)
 def test_terms_match_mujoco(robots, name, dtype):
     robot = robots[name, dtype]
     q, qd, tau = random_states(robot, N_STATES, seed=1)
@@ -94,7 +94,7 @@ def test_terms_match_mujoco(robots, name, dtype):
         assert _rel(terms.Jc[i], Jc) < TERMS_RTOL[dtype], i
 
 
-@pytest.mark.parametrize("name", MODELS)
+@pytest.mark.parametrize("name", ALL_MODELS)
 def test_jcdot_matches_finite_difference(robots, name):
     robot = robots[name, "float64"]
     q, qd, tau = random_states(robot, 5, seed=2)
@@ -133,7 +133,7 @@ def test_jcdot_methods_agree(robots, name):
 
 
 @pytest.mark.parametrize("dtype", DTYPES)
-@pytest.mark.parametrize("name", MODELS)
+@pytest.mark.parametrize("name", ALL_MODELS)
 def test_contact_condition(robots, name, dtype):
     robot = robots[name, dtype]
     q, qd, tau = random_states(robot, N_STATES, seed=3)
@@ -199,7 +199,10 @@ def test_held_dofs(robots):
 
 def _weld_model(robot, solimp):
     """The same robot with its contact frame welded to a mocap anchor; contacts and limits off."""
-    spec = mujoco.MjSpec.from_file(str(mj.model_path(robot.name)))
+    if robot.source_xml is not None:  # a model made ready by prepare_model
+        spec = mujoco.MjSpec.from_string(robot.source_xml)
+    else:
+        spec = mujoco.MjSpec.from_file(str(mj.model_path(robot.name)))
     spec.worldbody.add_body(name="anchor", mocap=True).add_site(name="anchor")
     eq = spec.add_equality(
         type=mujoco.mjtEq.mjEQ_WELD,
@@ -219,7 +222,7 @@ def _weld_errors(robot, q, qd, tau, qdd, wrench, solimp):
     sid = robot.contact_sites[0]
     e_acc, e_frc = [], []
     for i in range(len(q)):
-        d.qpos[:], d.qvel[:], d.ctrl[:] = q[i], qd[i], tau[i]
+        d.qpos[:], d.qvel[:], d.ctrl[:] = q[i], qd[i], tau[i] * robot.ctrl_per_torque
         mujoco.mj_kinematics(m, d)
         quat = np.zeros(4)
         mujoco.mju_mat2Quat(quat, d.site_xmat[sid])
@@ -231,7 +234,7 @@ def _weld_errors(robot, q, qd, tau, qdd, wrench, solimp):
     return np.max(e_acc), np.max(e_frc)
 
 
-@pytest.mark.parametrize("name", MODELS)
+@pytest.mark.parametrize("name", ALL_MODELS)
 def test_matches_mujoco_weld(robots, name):
     """Agreement with MuJoCo's own constrained dynamics, the foot welded in place.
 
@@ -254,7 +257,7 @@ def test_matches_mujoco_weld(robots, name):
     assert 5 < frc3 / frc4 < 20 and 5 < acc3 / acc4 < 20, (frc3 / frc4, acc3 / acc4)
 
 
-@pytest.mark.parametrize("name", MODELS)
+@pytest.mark.parametrize("name", ALL_MODELS)
 def test_statics(robots, name):
     """In the stance with the holding torques qdd ~ 0, the foot carries the weight, and on
     the free-pitch leg the ZMP sits under the centre of mass. (On the rail leg the rail also
@@ -281,7 +284,7 @@ def test_statics(robots, name):
         assert abs(float(cq.zmp[0]) - com_x) < 1e-9
 
 
-@pytest.mark.parametrize("name", MODELS)
+@pytest.mark.parametrize("name", ALL_MODELS)
 def test_statics_hold_in_mujoco(robots, name):
     """The holding torques keep MuJoCo's plant still (real contacts) and its contact force
     matches the predicted wrench to within the soft contact's settling (1 %)."""
@@ -294,14 +297,20 @@ def test_statics_hold_in_mujoco(robots, name):
     mujoco.mj_forward(m, d)
     p0 = d.site_xpos[robot.contact_sites[0]].copy()
     act = list(robot.actuated_dofs)
-    for _ in range(500):  # 0.5 s; light PD only damps the settling into the soft contact
-        d.ctrl[:] = tau + 50.0 * (robot.q0[act] - d.qpos[act]) - 2.0 * d.qvel[act]
+    gains = mj.make_plant_params(robot)  # light PD only damps the settling into the contact
+    for _ in range(round(0.5 / m.opt.timestep)):  # 0.5 s
+        tau_pd = tau + 1.7 * gains.kp * (robot.q0[act] - d.qpos[act]) - 2.0 * d.qvel[act]
+        d.ctrl[:] = mj.plant.to_ctrl(robot, tau_pd)
         mujoco.mj_step(m, d)
     f, total = np.zeros(6), np.zeros(3)
     for c in range(d.ncon):
         mujoco.mj_contactForce(m, d, c, f)
         total += d.contact.frame[c].reshape(3, 3).T @ f[:3]
-    assert np.linalg.norm(d.site_xpos[robot.contact_sites[0]] - p0) < 1e-4
+    moved = d.site_xpos[robot.contact_sites[0]] - p0
+    assert abs(moved[0]) < 1e-4  # no slide
+    # The sink into the ground is the contact's own compliance: well under 0.1 mm on the
+    # shipped legs' stiff contact (solref 0.004), 2 mm on the others' default (0.02).
+    assert abs(moved[2]) < (1e-4 if name in MODELS else 5e-3)
     assert np.max(np.abs(d.qpos - robot.q0)) < 5e-3
     np.testing.assert_allclose(total[2], lam[1], rtol=1e-2)
 

@@ -7,10 +7,14 @@ Example::
     mppi-leg run --config out/planar_leg_reach.json --seed 1   # a run replayed, one change
     mppi-leg sweep --samples 32 64 --sigma 0.6 1 --seeds 0 1 --duration 1 --out out/sweep
     mppi-leg weights --model planar_leg_free
+    mppi-leg check-model my_hopper.xml
+    mppi-leg run --model my_hopper.xml --task hold
 
 (``sweep``: see :mod:`mppi_jax.sweep`; ``weights``: every cost weight, cost setting and
-governor parameter with its default for a model; ``mppi-leg`` alone prints the help,
-``mppi-leg --version`` the versions.)
+governor parameter with its default for a model; ``check-model``: what a model file has,
+lacks, and what :func:`mppi_jax.prepare_model` infers; ``--model`` takes a shipped model's
+name or an MJCF file; ``mppi-leg`` alone prints the help, ``mppi-leg --version`` the
+versions.)
 
 ``run`` writes ``DIR/<stem>.npz`` (the :class:`mppi_jax.sim.EpisodeLog` arrays),
 ``DIR/<stem>.json`` (the run's full effective configuration, the model's path and hash, the
@@ -55,6 +59,7 @@ from mppi_jax.cli.options import (
     OPTIONAL_MODULES,
     USER_ERRORS,
     Unavailable,
+    add_model,
     add_shared,
     finite_float,
     positive,
@@ -188,6 +193,16 @@ def build_parser() -> argparse.ArgumentParser:
     )
     _add_sweep_parser(sub, MODELS, tuple(SCENARIOS))
     _add_weights_parser(sub, MODELS)
+    c = sub.add_parser(
+        "check-model",
+        help="say what a model has, what is missing, and what mppi_jax.prepare_model infers",
+        description="Read an MJCF file as the library would: its base, motors and torque "
+        "limits, the foot, sole and stance that mppi_jax.prepare_model finds or infers, the "
+        "plant step, the robot family that takes it and the defaults it gets. Exit 0 if the "
+        "model is usable, 2 (with what to add) if not.",
+    )
+    c.add_argument("file", metavar="FILE", help="an MJCF file (or a shipped model's name)")
+    c.add_argument("--foot-body", default=None, help="the body that stands on the ground")
     return p
 
 
@@ -199,7 +214,7 @@ def _add_weights_parser(sub, models) -> None:
         "parameter (--setting NAME=V) of a model's task, with its default for that model "
         "and what it does; and the controller's defaults.",
     )
-    w.add_argument("--model", choices=sorted(models), default="planar_leg")
+    add_model(w, models)
     w.add_argument(
         "--task",
         choices=("goal", "track"),
@@ -338,6 +353,10 @@ def _command(args, parser) -> int:
         from mppi_jax.cli.sweep_command import sweep
 
         return sweep(args, parser)
+    if args.command == "check-model":
+        from mppi_jax.cli.check_model import check_model
+
+        return check_model(args)
     if args.command == "weights":
         from mppi_jax.cli.weights import weights
 

@@ -74,6 +74,34 @@ def finite_float(s: str) -> float:
     return v
 
 
+def model_arg(models):
+    """An argparse type: a shipped model's name or an existing MJCF file."""
+
+    def parse(s: str) -> str:
+        if s in models:
+            return s
+        if Path(s).is_file():
+            return str(Path(s).resolve())
+        raise argparse.ArgumentTypeError(
+            f"no model {s!r}: a shipped model ({', '.join(sorted(models))}) or an MJCF file"
+        )
+
+    parse.__name__ = "model"
+    return parse
+
+
+def add_model(p, models) -> None:
+    """``--model NAME|FILE``."""
+    p.add_argument(
+        "--model",
+        type=model_arg(models),
+        default="planar_leg",
+        metavar="MODEL",
+        help=f"a shipped model ({', '.join(sorted(models))}) or an MJCF file, made ready by "
+        "mppi_jax.prepare_model (mppi-leg check-model FILE says what it infers) [planar_leg]",
+    )
+
+
 def add_shared(p, models, many: bool) -> None:
     """The options ``run`` and ``sweep`` share; with ``many``, each takes one or more values."""
     n = {"nargs": "+"} if many else {}
@@ -82,7 +110,7 @@ def add_shared(p, models, many: bool) -> None:
         return [v] if many else v
 
     vals = "values" if many else "value"
-    p.add_argument("--model", choices=sorted(models), default="planar_leg")
+    add_model(p, models)
     p.add_argument(
         "--samples", type=positive(int), default=one(100), help="MPPI samples N [100]", **n
     )

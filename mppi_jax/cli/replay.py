@@ -75,8 +75,10 @@ def read_record(path) -> dict:
     for key in ("model", "task"):
         if key not in rec:
             raise ValueError(f"--config {path}: no {key!r}: not a run's JSON (mppi-leg run).")
-    if rec["model"] not in MODELS:
-        raise bad("model", f"is not a shipped model (one of {sorted(MODELS)})")
+    if not isinstance(rec["model"], str) or not (
+        rec["model"] in MODELS or Path(rec["model"]).is_file()
+    ):
+        raise bad("model", f"is neither a shipped model (one of {sorted(MODELS)}) nor a file")
     if rec["task"] not in SCENARIOS:
         raise bad("task", f"is not a named task (one of {list(SCENARIOS)})")
     for key, choices in _CHOICES.items():

@@ -190,7 +190,7 @@ def run(args, parser) -> int:
     settings = {**replayed["settings"], **split_named(args.setting, parser, "--setting")}
 
     out = prepare_folder(args.out, "--out")
-    base = f"{args.model}_{args.task}"
+    base = f"{robots.model_label(args.model)}_{args.task}"
     stem = free_stem(out, base, args.overwrite)
     if args.video:
         _check_video(sim)

@@ -32,16 +32,19 @@ def weights_table(model: str, kind: str = "goal") -> str:
       ValueError: for an unknown model or kind.
     """
     from mppi_jax.plant import make_plant_params
-    from mppi_jax.robot import MODELS, load_robot
-    from mppi_jax.robots import family_of
+    from mppi_jax.robot import MODELS
+    from mppi_jax.robots import family_of, load
     from mppi_jax.robots.planar_leg import defaults, planar_base
     from mppi_jax.robots.planar_leg.governor import GOVERNOR_PARAM_DOCS, GOVERNOR_PARAMS
 
-    if model not in MODELS:
-        raise ValueError(f"unknown model {model!r}: choose one of {sorted(MODELS)}.")
     if kind not in ("goal", "track"):
         raise ValueError(f"unknown task kind {kind!r}: choose 'goal' or 'track'.")
-    robot = load_robot(model)
+    try:
+        robot = load(model)
+    except FileNotFoundError:
+        raise ValueError(
+            f"unknown model {model!r}: choose one of {sorted(MODELS)} or an MJCF file."
+        ) from None
     fam = family_of(robot)
     free = planar_base(robot).free_pitch
     unused = set() if free else set(defaults.FREE_PITCH_ONLY)

@@ -16,11 +16,23 @@ import functools
 from types import ModuleType
 from typing import NamedTuple
 
+from pathlib import Path
+
 from mppi_jax.controller import Controller
-from mppi_jax.robot import MODELS, Robot, load_robot
+from mppi_jax.prepare import prepare_model
+from mppi_jax.robot import MODELS, Robot, load_robot, model_path
 from mppi_jax.robots import planar_leg
 
-__all__ = ["FAMILIES", "Setup", "family_of", "build", "task_names", "planar_leg"]
+__all__ = [
+    "FAMILIES",
+    "Setup",
+    "family_of",
+    "build",
+    "load",
+    "model_label",
+    "task_names",
+    "planar_leg",
+]
 
 #: The robot families, by name.
 FAMILIES: dict[str, ModuleType] = {planar_leg.NAME: planar_leg}
@@ -65,9 +77,37 @@ def _robot(model: str) -> Robot:
     return load_robot(model)
 
 
+@functools.lru_cache(maxsize=8)
+def _prepared(path: str, mtime: float) -> Robot:
+    return load_robot(prepare_model(path))
+
+
+def load(model: str) -> Robot:
+    """The robot of a shipped model's name or of an MJCF file (cached).
+
+    A file goes through :func:`mppi_jax.prepare_model` first: what it lacks (contact and
+    support sites, a stance keyframe, a plant step that divides the control period) is
+    inferred from the model (``mppi-leg check-model FILE`` says what). The cache is keyed
+    by the file's path and modification time.
+
+    Raises:
+      FileNotFoundError: if ``model`` is neither a shipped model nor a file.
+      ValueError: as :func:`mppi_jax.prepare_model` and :func:`mppi_jax.load_robot`.
+    """
+    if model in MODELS:
+        return _robot(model)
+    path = model_path(model)  # raises FileNotFoundError naming the choices
+    return _prepared(str(path.resolve()), path.stat().st_mtime)
+
+
+def model_label(model: str) -> str:
+    """A short name for ``model``: a shipped model's own, a file's stem."""
+    return model if model in MODELS else Path(model).stem
+
+
 @functools.lru_cache(maxsize=64)
 def _setup(model, kind, samples, horizon, weighting, zmp, joint_stops, governor) -> Setup:
-    robot = _robot(model) if model in MODELS else load_robot(model)
+    robot = load(model)
     fam = family_of(robot)
     options = {"zmp": zmp}
     if kind == "goal":
@@ -101,7 +141,7 @@ def build(
     both base goals): only their parameters differ.
 
     Args:
-      model: a shipped model's name or an MJCF path.
+      model: a shipped model's name or an MJCF path (made ready as :func:`load` does).
       task: a named task of the robot's family (``task_names()``).
       samples: MPPI samples ``N``.
       horizon: MPPI horizon ``T`` (``None``: the family's default for the model).
@@ -116,7 +156,7 @@ def build(
     Raises:
       ValueError: for an unknown task, or a model no family takes.
     """
-    robot = _robot(model) if model in MODELS else load_robot(model)
+    robot = load(model)
     fam = family_of(robot)
     kind = fam.scenario(task).kind
     # The family's defaults given explicitly (a replayed run's, a sweep's) are the same

@@ -287,7 +287,8 @@ def num_substeps(robot: Robot, dt: float, substeps: int | None = None) -> int:
     if substeps is None:
         ratio = dt / h
         substeps = int(round(ratio))
-        if substeps < 1 or abs(ratio - substeps) > 1e-6 * ratio:
+        # 1e-5: an MJCF file holds six digits (a step of 5 ms / 3 reads back 0.00166667 s).
+        if substeps < 1 or abs(ratio - substeps) > 1e-5 * ratio:
             k = max(1, int(math.ceil(ratio - 1e-9)))
             raise ValueError(
                 f"the control period {dt:g} s is not a whole number of the model's plant steps "

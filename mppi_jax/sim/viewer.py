@@ -142,13 +142,17 @@ def view_model(robot: Robot, goal=None, model_file=None) -> mujoco.MjModel:
       robot: the robot.
       goal: the goal (2 or 3 entries, :func:`mppi_jax.sim.scene.plane_point`), or ``None``
         for no goal body.
-      model_file: the robot's MJCF file (default: the shipped model of ``robot.name``).
+      model_file: the robot's MJCF file (default: the prepared MJCF of a model made ready by
+        :func:`mppi_jax.prepare_model`, else the shipped model of ``robot.name``).
 
     Raises:
       ValueError: when the file is not found, or its model differs from the robot's.
     """
-    path = model_path(str(model_file if model_file is not None else robot.name))
-    spec = mujoco.MjSpec.from_file(str(path))
+    if model_file is None and robot.source_xml is not None:  # a model made ready
+        spec = mujoco.MjSpec.from_string(robot.source_xml)
+    else:
+        path = model_path(str(model_file if model_file is not None else robot.name))
+        spec = mujoco.MjSpec.from_file(str(path))
     m0 = robot.mj_model
     if goal is not None:
         d0 = mujoco.MjData(m0)
@@ -172,11 +176,12 @@ def view_model(robot: Robot, goal=None, model_file=None) -> mujoco.MjModel:
         and m.nbody == m0.nbody + extra
         and m.ngeom == m0.ngeom + extra
         and np.allclose(m.body_mass[: m0.nbody], m0.body_mass)
-        and float(m.opt.timestep) == float(m0.opt.timestep)
+        and np.isclose(float(m.opt.timestep), float(m0.opt.timestep), rtol=1e-5, atol=0)
     )
     if not same:
+        where = "its prepared MJCF" if model_file is None and robot.source_xml else path
         raise ValueError(
-            f"the viewer's model from {path} is not the robot's model ({robot.name}): pass "
+            f"the viewer's model from {where} is not the robot's model ({robot.name}): pass "
             "model_file= the file the robot was loaded from."
         )
     return m

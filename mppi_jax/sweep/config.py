@@ -26,7 +26,7 @@ import numpy as np
 from mppi_jax import costs, robots
 from mppi_jax.controller import TEMPERATURE, ControllerConfig
 from mppi_jax.plant import make_plant_params
-from mppi_jax.robot import MODELS, Robot, load_robot
+from mppi_jax.robot import MODELS, Robot
 from mppi_jax.robots.planar_leg.defaults import SETTINGS, WEIGHTS
 from mppi_jax.robots.planar_leg.governor import GOVERNOR_PARAMS
 
@@ -48,7 +48,7 @@ class EpisodeConfig:
     """One closed-loop episode of a sweep (hashable; plain Python values).
 
     Attributes:
-      model: shipped model name (``mppi_jax.robot.MODELS``).
+      model: a shipped model's name (``mppi_jax.robot.MODELS``) or an MJCF file.
       samples: MPPI ``N`` (static: one compile per value).
       horizon: MPPI ``T`` (static).
       sigma: the noise as a scale of the model's per-joint default noise (traced; the
@@ -133,14 +133,18 @@ def _default_temperature(robot: Robot, fam) -> float:
 
 
 def model_info(model: str) -> tuple[Robot, ModuleType]:
-    """The robot of a shipped model and its family (cached).
+    """The robot of a shipped model or an MJCF file, and its family (cached).
 
     Raises:
-      ValueError: for a name that is not a shipped model.
+      ValueError: for a name that is neither a shipped model nor a file, or a model that
+        cannot be made ready (:func:`mppi_jax.robots.load`).
     """
-    if model not in MODELS:
-        raise ValueError(f"unknown model {model!r}: choose one of {sorted(MODELS)}.")
-    robot = load_robot(model)
+    try:
+        robot = robots.load(model)
+    except FileNotFoundError:
+        raise ValueError(
+            f"unknown model {model!r}: choose one of {sorted(MODELS)} or an MJCF file."
+        ) from None
     return robot, robots.family_of(robot)
 
 
@@ -427,7 +431,7 @@ def grid(
     ``"custom"`` task per explicit goal.
 
     Args:
-      model: shipped model name.
+      model: a shipped model's name or an MJCF file.
       samples: MPPI N values (positive integers).
       horizon: MPPI T values (positive integers; ``None``: the model's default).
       sigma: noise scales (> 0) of the model's per-joint default noise: 1.0 (or
