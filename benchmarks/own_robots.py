@@ -98,15 +98,18 @@ def main() -> None:
         "error [mm] | reach: time to 5 mm [s] | max slip [mm] | median tick [ms] |",
         "|---|---|---|---|---|---|---|---|",
     ]
+
+    def span(rows):
+        errs = [e["final_error_mm"] for e in rows]
+        return f"{min(errs):.2f} to {max(errs):.2f}"
+
     for name, r in results["models"].items():
         h, g = r["rows"]["hold"], r["rows"]["reach"]
         n = len(h)
         t5 = [e["time_to_5mm"] for e in g if e["time_to_5mm"] is not None]
         lines.append(
-            f"| {name} | {sum(e['success'] for e in h)}/{n} "
-            f"| {min(e['final_error_mm'] for e in h):.2f} to {max(e['final_error_mm'] for e in h):.2f} "
-            f"| {sum(e['success'] for e in g)}/{n} "
-            f"| {min(e['final_error_mm'] for e in g):.2f} to {max(e['final_error_mm'] for e in g):.2f} "
+            f"| {name} | {sum(e['success'] for e in h)}/{n} | {span(h)} "
+            f"| {sum(e['success'] for e in g)}/{n} | {span(g)} "
             f"| {(f'{min(t5):.2f} to {max(t5):.2f}' if t5 else '-')} "
             f"| {max(e['slip_mm'] for e in h + g):.3f} "
             f"| {np.median([e['median_tick_ms'] for e in h + g]):.2f} |"

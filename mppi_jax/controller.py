@@ -479,7 +479,11 @@ def make_controller(
             held, side = None, None
         else:
             held, side = stops_at(q)
-        return ok, x0, ref, task_state, tau_ff, frames, held, side, force
+        if task.noise_scale is None:
+            scale = jnp.ones((), q.dtype)
+        else:
+            scale = jnp.asarray(task.noise_scale(task_params, ref, x0), q.dtype)
+        return ok, x0, ref, task_state, tau_ff, frames, held, side, force, scale
 
     def before(task_params, task_state, last_q, last_qd, observer, mean, q, qd):
         """:func:`prepare`, the bounds of the corrections, the warm start within them."""
@@ -532,11 +536,12 @@ def make_controller(
         parts, u_min, u_max, mean = before_k(
             params.task, state.task, state.last_q, state.last_qd, observer, state.mppi.mean, q, qd
         )
-        ok, x0, ref, task_state, tau_ff, frames, held, side, force = parts
+        ok, x0, ref, task_state, tau_ff, frames, held, side, force, scale = parts
         mp = mppi.MPPIParams(
             # The noise of a step held over rollout_dt: the same white torque noise averaged
-            # over k = rollout_dt / dt control periods has 1 / sqrt(k) of its std.
-            sigma=params.sigma * jnp.asarray(tau_max * knot_scale, x0.q.dtype),
+            # over k = rollout_dt / dt control periods has 1 / sqrt(k) of its std; times the
+            # task's scale of this tick.
+            sigma=params.sigma * scale * jnp.asarray(tau_max * knot_scale, x0.q.dtype),
             temperature=params.temperature,
             control_cost=jnp.zeros((), x0.q.dtype),
             u_min=u_min,
@@ -560,6 +565,7 @@ def make_controller(
             pred_zmp=pred_zmp,
             pred_fz=pred_fz,
             reference=ref[0],
+            noise_scale=scale,
         )
         new = ControllerState(
             mppi=ms._replace(mean=mean),
@@ -581,7 +587,7 @@ def make_controller(
         # The state's estimate as it stands: no prediction to compare with, so inspecting
         # moves no observer.
         still = (state.disturbance, state.qd_predicted, jnp.zeros_like(state.predicted))
-        _, x0, ref, _, tau_ff, frames, held, side, force = prepare(
+        _, x0, ref, _, tau_ff, frames, held, side, force, _ = prepare(
             params.task, state.task, state.last_q, state.last_qd, still, q, qd
         )
         with_stops = config.joint_stops != "off"

@@ -326,7 +326,7 @@ def _search_stance(st: _Stance, notes: list) -> np.ndarray:
             f"no stance found with the foot flat, the base at {STANCE_HEIGHT:g} of its "
             f"straight height and the centre of mass over the sole (residual "
             f"{np.round(r, 4).tolist()} m) inside the joint ranges ({ranges} rad; an MJCF "
-            "without <compiler angle=\"radian\"/> reads its ranges in degrees): add a "
+            'without <compiler angle="radian"/> reads its ranges in degrees): add a '
             "stance keyframe."
         )
     names = [m.joint(j).name for j in st.free_joints]

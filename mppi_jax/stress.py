@@ -113,8 +113,8 @@ def make_setup(
     ``"defaults"``: the family's (:func:`mppi_jax.robots.build`, cached: the same compiled
     controller as every other user of the defaults). ``"seed"``: the poster's literal
     setting, N = 100, T = 5, one model step a tick, sigma = 0.05 of every torque limit,
-    per-step weighting, the indicator ZMP cost, no disturbance observer (the rest as the
-    defaults).
+    per-step weighting, the indicator ZMP cost, no disturbance observer, a constant noise
+    (``noise_floor`` 1; the rest as the defaults).
 
     ``config`` overrides fields of :class:`mppi_jax.ControllerConfig` (a new controller,
     compiled on its first tick). Traced, no new compile: ``weights`` and ``settings``
@@ -131,8 +131,10 @@ def make_setup(
     if preset not in PRESETS:
         raise ValueError(f"preset={preset!r}: choose one of {list(PRESETS)}.")
     seed = preset == "seed"
-    if seed:  # one model step a tick, as the poster: no longer lookahead, no observer
+    if seed:  # one model step a tick, as the poster: no longer lookahead, no observer,
+        # the noise constant
         config = {"rollout_dt": ControllerConfig.dt, "observer_time": None, **config}
+        settings = {"noise_floor": 1.0, **(settings or {})}
     if not config:
         robot, _, ctl = robots.build(model, "reach", samples=samples, governor=governor)
         task = ctl.task

@@ -176,6 +176,9 @@ class Task(NamedTuple):
         implementation the CLI summary, the sweeps and the tests use.
       observe: ``observe(q) -> (d_obs,)``: the quantity the task controls (the planar legs:
         the base's world ``(x, z)``), for logs and plots; jittable, vmappable.
+      noise_scale: optional ``noise_scale(params, ref, x0) -> scalar`` in ``(0, 1]``, once per
+        tick after ``plan`` (``ref`` its reference): a factor on the sampling noise of this
+        tick, so that a task can explore less when little is left to do (None: always 1).
     """
 
     name: str
@@ -186,6 +189,7 @@ class Task(NamedTuple):
     make_params: Callable
     evaluate: Callable
     observe: Callable
+    noise_scale: Callable | None = None
 
 
 class ControlOutput(NamedTuple):
@@ -206,6 +210,8 @@ class ControlOutput(NamedTuple):
       pred_zmp: ZMP of the commanded step in the first contact frame ``(x,)`` [m].
       pred_fz: normal force of the commanded step [N].
       reference: the task's reference of this tick (row 0 of its plan) ``(d,)``.
+      noise_scale: the task's factor on this tick's sampling noise (``Task.noise_scale``; 1
+        where it has none).
     """
 
     tau_star: jax.Array
@@ -220,6 +226,7 @@ class ControlOutput(NamedTuple):
     pred_zmp: jax.Array
     pred_fz: jax.Array
     reference: jax.Array
+    noise_scale: jax.Array
 
 
 class Rollout(NamedTuple):

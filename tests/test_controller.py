@@ -383,3 +383,36 @@ def test_no_observer_keeps_the_estimate_zero(rail):
     t_p = 1.0 / planar_leg.defaults.pendulum(robot)[2]
     assert ctrl.config.observer_time == pytest.approx(t_p)
     assert planar_leg.default_observer_time(robot) == pytest.approx(t_p)
+
+
+def test_goal_task_noise_scale_follows_what_is_left_to_do():
+    """At rest at the goal the noise is the floor; a push (a base velocity) or a far goal
+    makes it whole at once; noise_floor = 1 turns the scaling off. The scale is the
+    capture point's distance from the target over noise_length, clipped to [floor, 1]."""
+    robot, fam, ctrl = robots.build("planar_leg_free", "reach")  # the defaults, compiled once
+    stance = np.asarray(fam.stance(robot), float)
+    q = jnp.asarray(robot.q0, jnp.float32)
+    rest = jnp.zeros(robot.nv, jnp.float32)
+    settings = fam.default_settings(robot)
+    floor, length = settings["noise_floor"], settings["noise_length"]
+    assert 0 < floor < 1 and 0.01 < length < 0.05  # 2.3 cm on this leg
+
+    def scale(goal, qd, **kw):
+        params = ctrl.make_params(goal=goal, **kw)
+        state = ctrl.init(params, q, jax.random.key(0))
+        out, _ = ctrl.step(params, state, q, qd)
+        return float(out.noise_scale), out
+
+    s_rest, out_rest = scale(stance, rest)
+    assert s_rest == pytest.approx(floor)
+    push = rest.at[0].set(0.2)  # 0.2 m/s forward: its capture point 3 cm ahead
+    assert scale(stance, push)[0] == 1.0
+    assert scale(stance + [0.1, 0.0], rest)[0] == 1.0
+    # Half the length away (the governor holds this near goal as it is): half the noise.
+    omega = fam.defaults.pendulum(robot)[2]
+    mid = scale(stance + [0.5 * length, 0.0], rest)[0]
+    assert mid == pytest.approx(0.5, abs=0.02), (mid, omega)
+    s_off, out_off = scale(stance, rest, settings={"noise_floor": 1.0})
+    assert s_off == 1.0
+    # Less noise, a narrower spread of the sample costs (same key, same state).
+    assert float(out_rest.cost_spread) < 0.5 * float(out_off.cost_spread)

@@ -13,10 +13,9 @@ compile once.
 from __future__ import annotations
 
 import functools
+from pathlib import Path
 from types import ModuleType
 from typing import NamedTuple
-
-from pathlib import Path
 
 from mppi_jax.controller import Controller
 from mppi_jax.prepare import prepare_model

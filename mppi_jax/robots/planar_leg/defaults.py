@@ -53,6 +53,7 @@ __all__ = [
     "default_observer_time",
     "default_temperature",
     "default_config",
+    "noise_length",
 ]
 
 #: The horizon [steps] where the base pitch is held (the seed's).
@@ -129,6 +130,8 @@ SETTINGS = {
     "capture_margin": 0.02,
     "limit_margin": 0.05,
     "stop_margin": 3.0,
+    "noise_floor": 0.1,
+    "noise_length": 0.02,
 }
 
 #: What each of :data:`SETTINGS` sets, with its unit (``mppi-leg weights`` prints them).
@@ -146,6 +149,9 @@ SETTING_DOCS = {
     "capture_margin": "distance the capture point keeps from them [m]",
     "limit_margin": "distance the joints keep from their limits [rad]",
     "stop_margin": "torque a stopped joint presses into its stop beyond holding [N m]",
+    "noise_floor": "the least factor on the sampling noise, near the goal at rest (1: off)",
+    "noise_length": "the distance of the base's capture point from the goal at which the "
+    "noise is whole [m] (the model's: the ZMP shift the ankle's noise spans)",
 }
 
 #: The weights, settings and governor parameters only a free-pitch base uses (the rail leg's
@@ -211,7 +217,27 @@ def default_settings(robot: Robot) -> dict:
     s = dict(SETTINGS)
     if planar_base(robot).free_pitch:
         s["max_speed_x"] = 0.025
+    s["noise_length"] = noise_length(robot)
     return s
+
+
+def noise_length(robot: Robot) -> float:
+    """The distance [m] at which the goal task's sampling noise is whole.
+
+    The centre-of-pressure shift that the ankle's default noise spans, ``sigma_ankle x
+    tau_max_ankle / (m g)`` (2.3 cm on the shipped legs): with the base's capture point that
+    far from the goal, the noise is about what it takes to bring it back; nearer, the task
+    scales the noise down in proportion, to :data:`SETTINGS`'s ``noise_floor`` at rest
+    (the noise of the mean is what makes a held base wander: 4 to 6 mm at the whole noise,
+    1 mm at a quarter, on the free-pitch leg; ``docs/robustness.md``).
+    """
+    from mppi_jax.robots.planar_leg.base import leg_joints
+
+    ankle = robot.actuated_dofs.index(leg_joints(robot)[2])
+    tau = float(np.min(np.abs(robot.tau_limits[ankle])))
+    mass = float(np.sum(robot.mj_model.body_mass))
+    g = float(np.linalg.norm(robot.mj_model.opt.gravity))
+    return float(default_sigma(robot)[ankle]) * tau / (mass * g)
 
 
 def default_governor(robot: Robot) -> bool:

@@ -100,6 +100,8 @@ class CostSettings(NamedTuple):
     capture_margin: jax.Array
     limit_margin: jax.Array
     stop_margin: jax.Array
+    noise_floor: jax.Array
+    noise_length: jax.Array
 
 
 assert CostSettings._fields == tuple(defaults.SETTINGS)
@@ -361,6 +363,18 @@ def goal_task(
     def evaluate(log, params: GoalParams) -> dict:
         return goal_metrics(log, robot, np.asarray(params.goal, float))
 
+    omega = float(defaults.pendulum(robot)[2])
+
+    def noise_scale(params: GoalParams, ref, x0):
+        # What is left to do: the base's capture point (position plus velocity / omega, in x
+        # and z) from this tick's target. At rest near it the noise drops to the floor; a
+        # push moves the velocity, and the noise is whole again at once.
+        c = params.cost
+        p, v, _, _ = base_state(base, x0.q, x0.qd)
+        left = jnp.sqrt(la.small_sum(jnp.square(p + v / omega - ref[0])))
+        floor = jnp.clip(c.noise_floor, 1e-3, 1.0)
+        return jnp.clip(left / jnp.maximum(c.noise_length, 1e-9), floor, 1.0)
+
     return Task(
         name="goal" + ("+governor" if gov is not None else ""),
         init=init,
@@ -370,4 +384,5 @@ def goal_task(
         make_params=make_params,
         evaluate=evaluate,
         observe=lambda q: base_xz(base, q),
+        noise_scale=noise_scale,
     )
