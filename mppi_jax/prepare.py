@@ -473,9 +473,11 @@ def prepare_model(
     m2 = spec.compile()  # with the sites: the stance search and the check need them
     sid = mujoco.mj_name2id(m2, obj.mjOBJ_SITE, contact_site)
     if k < 0:
-        if mid_foot is None:
+        if mid_foot is None:  # the sole's middle, between the model's heel and toe sites
             R = d.xmat[foot].reshape(3, 3)
-            mid_foot = R.T @ (d.site_xpos[sid] - d.xpos[foot])
+            axis = d.site_xmat[sid].reshape(3, 3)[:, 0]
+            mid = d.site_xpos[sid] + axis * (heel + toe) / 2
+            mid_foot = R.T @ (mid - d.xpos[foot])
         st = _Stance(m2, foot, q_ref, _ground_height(m2), mid_foot)
         st.x0 = float(st._sole_mid(q_ref)[0])
         q = _search_stance(st, notes)

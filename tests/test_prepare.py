@@ -245,3 +245,20 @@ def test_closed_loop_with_the_defaults(prepared, name):
     assert s["contact_kept"] and not s["any_nan"] and not s["fell"]
     assert s["total_slip"] < 1e-3
     assert s["final_error"] < 5e-3, s["final_error"]
+
+
+def test_stance_search_with_the_models_own_sites(tmp_path):
+    """The shipped free-pitch leg without its keyframe: the search puts the centre of mass
+    over the middle of the sole its own heel and toe sites bound (5 cm ahead of the ankle)."""
+    xml = mj.model_path("planar_leg_free").read_text()
+    start = xml.index("<keyframe>")
+    path = tmp_path / "nokey.xml"
+    path.write_text(xml[:start] + xml[xml.index("</keyframe>") + len("</keyframe>") :])
+    p = mj.prepare_model(path)
+    assert any(n.startswith("stance: searched") for n in p.notes)
+    assert any("the model's" in n and "sites" in n for n in p.notes)
+    robot = mj.load_robot(p)
+    d = _at(robot.mj_model, robot.q0)
+    foot = d.site_xpos[robot.contact_sites[0]]
+    np.testing.assert_allclose(d.subtree_com[0][0] - foot[0], sum(robot.sole) / 2, atol=1e-6)
+    assert abs(foot[2]) < 1e-9
