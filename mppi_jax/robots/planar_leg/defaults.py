@@ -15,6 +15,10 @@ base the leg balances on its foot:
   it takes out a plant that differs from the model (masses, payload, friction, weak
   motors) as integral action would, and its time constant is the balance's own: longer
   than the horizon, short enough to settle within a second;
+- **the goal task's noise shrinks with what is left to do** (both legs): scaled by the
+  base's capture point's distance from the target over :func:`noise_length` (the CoP shift
+  the ankle's noise spans), down to ``noise_floor`` = 0.1 at rest (measured: the held base's
+  wander scales with it, 0.5 mm over 60 s at 0.1);
 - MPPI's relative temperature is 0.1 (:data:`TEMPERATURE_FREE_BASE`), measured, not derived;
 - the hip's noise, the capture-point weight and the horizontal speed cap are the earlier
   search's (``docs/tuning.md``), kept.
