@@ -564,7 +564,7 @@ def test_weights_lists_every_name_with_the_models_default(model, capsys):
     docs = {**defaults.WEIGHT_DOCS, **defaults.SETTING_DOCS}
     for name, value in expected.items():
         default, used, *doc = lines[name]
-        assert float(default) == value, name
+        assert float(default) == pytest.approx(value, rel=1e-5), name  # printed to 6 digits
         assert used == (
             "no" if model == "planar_leg" and name in defaults.FREE_PITCH_ONLY else "yes"
         )
