@@ -18,12 +18,15 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 import pytest
-from conftest import ALL_MODELS, DTYPES, MODELS, random_states
+from conftest import ALL_MODELS, DTYPES, MODELS, OTHERS, random_states
 
 import mppi_jax as mj
 from mppi_jax.dynamics import com_and_frames, mjx_terms
 
 N_STATES = 20
+# The shipped legs in both float types; the models written by others in float64 (their
+# physics against MuJoCo C; float32 rounding is the shipped legs' test).
+MODEL_DTYPES = [(n, d) for n in MODELS for d in DTYPES] + [(n, "float64") for n in OTHERS]
 TERMS_RTOL = {"float32": 1e-5, "float64": 1e-10}
 COND_RTOL = {"float32": 1e-5, "float64": 1e-12}
 
@@ -80,8 +83,7 @@ def _backend_compiles():
         jax.monitoring.unregister_event_duration_listener(listener)
 
 
-@pytest.mark.parametrize("dtype", DTYPES)
-@pytest.mark.parametrize("name", ALL_MODELS)
+@pytest.mark.parametrize(("name", "dtype"), MODEL_DTYPES)
 def test_terms_match_mujoco(robots, name, dtype):
     robot = robots[name, dtype]
     q, qd, tau = random_states(robot, N_STATES, seed=1)
@@ -132,8 +134,7 @@ def test_jcdot_methods_agree(robots, name):
     assert _rel(va, vb) < 1e-12
 
 
-@pytest.mark.parametrize("dtype", DTYPES)
-@pytest.mark.parametrize("name", ALL_MODELS)
+@pytest.mark.parametrize(("name", "dtype"), MODEL_DTYPES)
 def test_contact_condition(robots, name, dtype):
     robot = robots[name, dtype]
     q, qd, tau = random_states(robot, N_STATES, seed=3)

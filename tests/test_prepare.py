@@ -231,10 +231,12 @@ def test_check_model_command(tmp_path):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name", list(OTHERS))
+@pytest.mark.parametrize("name", ["gymnasium_hopper"])
 def test_closed_loop_with_the_defaults(prepared, name):
     """With the library's preparation and defaults, on MuJoCo C: a base goal 3 cm ahead is
-    reached within 5 mm, the contact kept at every tick, the foot slipping under 1 mm."""
+    reached within 5 mm, the contact kept at every tick, the foot slipping under 1 mm.
+    (The model with the most conventions to take: gear 200, -y hinges, degrees, a slide ref,
+    RK4 at 2 ms. Both hoppers over 5 seeds: benchmarks/own_robots.py.)"""
     robot = mj.load_robot(prepared(name))
     task = planar_leg.goal_task(robot)
     controller = planar_leg.make_controller(robot, task)
