@@ -257,6 +257,7 @@ class _Stance:
         self.free = [int(m.jnt_qposadr[j]) for j in self.free_joints]
         self.flat = sum(self.sign[j] * q_ref[m.jnt_qposadr[j]] for j in chain)
         self.mid_ref = sole_mid_ref  # the sole's middle in the foot frame
+        self.x0 = float(self._sole_mid(q_ref)[0])  # the sole stays where it is along x
 
     def pose(self, u: np.ndarray) -> np.ndarray:
         m, q = self.m, self.q_ref.copy()
@@ -331,6 +332,13 @@ def _search_stance(st: _Stance, notes: list) -> np.ndarray:
         )
     names = [m.joint(j).name for j in st.free_joints]
     q = st.pose(u)
+    a = int(m.jnt_qposadr[st.ankle])
+    if m.jnt_limited[st.ankle] and not m.jnt_range[st.ankle][0] <= q[a] <= m.jnt_range[st.ankle][1]:
+        raise ValueError(
+            f"the stance found needs {m.joint(st.ankle).name} at {q[a]:.3f} rad to keep the "
+            f"foot flat, outside its range {m.jnt_range[st.ankle].tolist()}: add a stance "
+            "keyframe."
+        )
     notes.append(
         "stance: searched (foot flat, base at "
         f"{STANCE_HEIGHT:g} of its straight height {h_straight - st.ground:.3f} m, centre of "
@@ -479,7 +487,6 @@ def prepare_model(
             mid = d.site_xpos[sid] + axis * (heel + toe) / 2
             mid_foot = R.T @ (mid - d.xpos[foot])
         st = _Stance(m2, foot, q_ref, _ground_height(m2), mid_foot)
-        st.x0 = float(st._sole_mid(q_ref)[0])
         q = _search_stance(st, notes)
         spec.add_key(name=keyframe, qpos=q)
         m2 = spec.compile()
