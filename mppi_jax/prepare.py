@@ -34,6 +34,8 @@ from typing import NamedTuple
 import mujoco
 import numpy as np
 
+from mppi_jax.robot import actuation, joint_chain, model_path
+
 __all__ = ["Prepared", "prepare_model", "packaged_model", "STANCE_HEIGHT", "CONTROL_DT"]
 
 #: The searched stance's base height, as a fraction of the base's height above the ground
@@ -44,7 +46,6 @@ STANCE_HEIGHT = 0.9
 CONTROL_DT = 0.005
 # Points of a geom within this height of its lowest one belong to the sole [m].
 _SOLE_TOL = 1e-3
-_COLLIDES = ("contype", "conaffinity")
 
 
 class Prepared(NamedTuple):
@@ -203,7 +204,7 @@ def _ground_height(m: mujoco.MjModel) -> float:
 
 
 def _base_slides(m: mujoco.MjModel) -> tuple[int, int]:
-    actuated = {int(m.jnt_dofadr[m.actuator_trnid[i, 0]]) for i in range(m.nu)}
+    actuated = set(actuation(m)[1])
     found = {}
     for j in range(m.njnt):
         dof = int(m.jnt_dofadr[j])
@@ -222,16 +223,6 @@ def _base_slides(m: mujoco.MjModel) -> tuple[int, int]:
     return found["x"], found["z"]
 
 
-def _chain_hinges(m: mujoco.MjModel, body: int) -> list[int]:
-    """Hinge joint ids from the root to ``body``, root first."""
-    out = []
-    while body > 0:
-        js = [j for j in range(m.njnt) if int(m.jnt_bodyid[j]) == body]
-        out = [j for j in js if int(m.jnt_type[j]) == mujoco.mjtJoint.mjJNT_HINGE] + out
-        body = int(m.body_parentid[body])
-    return out
-
-
 class _Stance:
     """The pose of a stance, from the free leg angles: foot flat on the ground, base placed."""
 
@@ -240,9 +231,10 @@ class _Stance:
         self.d = mujoco.MjData(m)
         self.x, self.z = _base_slides(m)
         self.base = int(m.jnt_bodyid[list(m.jnt_qposadr).index(self.z)])
-        actuated = [int(m.actuator_trnid[i, 0]) for i in range(m.nu)]
-        chain = _chain_hinges(m, foot)
-        leg = [j for j in chain if j in actuated]
+        hinge = mujoco.mjtJoint.mjJNT_HINGE
+        chain = [j for j in joint_chain(m, foot) if int(m.jnt_type[j]) == hinge]
+        driven = set(actuation(m)[1])  # dofs; a hinge's dof is its joint's only one
+        leg = [j for j in chain if int(m.jnt_dofadr[j]) in driven]
         if len(leg) < 2:
             raise ValueError(
                 f"fewer than two actuated hinges lead to the foot {m.body(foot).name!r}: no "
@@ -277,11 +269,10 @@ class _Stance:
         return self.d.xpos[self.foot] + R @ self.mid_ref
 
     def com_and_base(self, q) -> tuple[float, float, float]:
-        self.d.qpos[:] = q
-        mujoco.mj_kinematics(self.m, self.d)
+        mid = self._sole_mid(q)  # runs the kinematics at q
         mujoco.mj_comPos(self.m, self.d)
         com_x = float(self.d.subtree_com[0][0])
-        return com_x, float(self.d.xpos[self.base][2]), float(self._sole_mid(q)[0])
+        return com_x, float(self.d.xpos[self.base][2]), float(mid[0])
 
 
 def _search_stance(st: _Stance, notes: list) -> np.ndarray:
@@ -359,9 +350,7 @@ def _holding(m: mujoco.MjModel, q: np.ndarray, site: int, heel: float, toe: floa
     jp, jr = np.zeros((3, m.nv)), np.zeros((3, m.nv))
     mujoco.mj_jacSite(m, d, jp, jr, site)
     Jc = np.vstack([jp[[0, 2]], jr[[1]]])  # fx, fz, my at the contact frame
-    actuated = [int(m.jnt_dofadr[m.actuator_trnid[i, 0]]) for i in range(m.nu)]
-    B = np.zeros((m.nv, m.nu))
-    B[actuated, range(m.nu)] = 1.0
+    B, _, _, limits, _ = actuation(m)
     A = np.hstack([B, Jc.T])
     x = np.linalg.lstsq(A, h, rcond=None)[0]
     tau, (_, fz, my) = x[: m.nu], x[m.nu :]
@@ -372,12 +361,11 @@ def _holding(m: mujoco.MjModel, q: np.ndarray, site: int, heel: float, toe: floa
         zmp = -my / fz  # the centre of pressure along the sole from the contact frame
         if not heel < zmp < toe:
             why.append(f"the ZMP {zmp:.3f} m is outside the sole [{heel:.3f}, {toe:.3f}]")
-    for i in range(m.nu):
-        gear, gain = float(m.actuator_gear[i, 0]), float(m.actuator_gainprm[i, 0])
-        if m.actuator_ctrllimited[i]:
-            lim = np.abs(m.actuator_ctrlrange[i] * gain * gear).min()
-            if abs(tau[i]) > lim:
-                why.append(f"{m.actuator(i).name or i} needs {tau[i]:.3g} N m of {lim:.3g}")
+    for i, (lo, hi) in enumerate(limits):
+        if not lo <= tau[i] <= hi:
+            why.append(
+                f"{m.actuator(i).name or i} needs {tau[i]:.3g} N m, outside [{lo:.3g}, {hi:.3g}]"
+            )
     return why
 
 
@@ -422,8 +410,6 @@ def prepare_model(
     Raises:
       ValueError: naming what could not be inferred and what to add instead.
     """
-    from mppi_jax.robot import model_path
-
     path = model_path(str(path))
     spec = mujoco.MjSpec.from_file(str(path))
     m = spec.compile()

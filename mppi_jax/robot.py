@@ -25,7 +25,7 @@ from mppi_jax.dynamics.options import resolve_options
 from mppi_jax.dynamics.planar import PlanarTree
 from mppi_jax.support import SupportRegion, support_region_from_interval
 
-__all__ = ["Robot", "load_robot", "model_path", "MODELS"]
+__all__ = ["Robot", "load_robot", "model_path", "MODELS", "actuation", "joint_chain"]
 
 # Installed wheels carry the models inside the package (pyproject maps models/ to
 # mppi_jax/models); a source checkout has them at the repository's top level.
@@ -246,13 +246,18 @@ def _site_jacobian(m: mujoco.MjModel, d: mujoco.MjData, sid: int) -> np.ndarray:
     return np.vstack([jacp, jacr])
 
 
-def _validate_actuators(
+def actuation(
     m: mujoco.MjModel,
 ) -> tuple[np.ndarray, tuple[int, ...], tuple[int, ...], np.ndarray, np.ndarray]:
     """The selection map, the driven dofs and positions, torque limits, ctrl per torque.
 
     A joint motor's torque at its joint is ``gear x force`` with ``force = gain x ctrl``
     clamped to the force range (MuJoCo's transmission); the library speaks joint torques.
+    Returns ``(B, dofs, qpos, tau_limits, ctrl_per_torque)`` as :class:`Robot` holds them.
+
+    Raises:
+      ValueError: for a model without actuators, or an actuator that is not a plain joint
+        motor on a hinge or slide (naming it).
     """
     if m.nu == 0:
         raise ValueError("model has no actuators: add <motor joint=.../> for each leg joint.")
@@ -302,6 +307,15 @@ def _validate_actuators(
     per = 1.0 / scale
     per.setflags(write=False)
     return B, tuple(dofs), tuple(qpos), lim, per
+
+
+def joint_chain(m: mujoco.MjModel, body: int) -> list[int]:
+    """The joint ids on the kinematic chain from the root to ``body``, root first."""
+    out = []
+    while body > 0:
+        out = [j for j in range(m.njnt) if int(m.jnt_bodyid[j]) == body] + out
+        body = int(m.body_parentid[body])
+    return out
 
 
 def _dof_range(m: mujoco.MjModel) -> np.ndarray:
@@ -377,7 +391,7 @@ def load_robot(
                 "hinge and slide joints only (nq == nv); build the floating base from slides "
                 "and hinges."
             )
-    B, actuated, actuated_qpos, lim, ctrl_per_torque = _validate_actuators(m)
+    B, actuated, actuated_qpos, lim, ctrl_per_torque = actuation(m)
     base = tuple(i for i in range(m.nv) if i not in actuated)
     if not base:
         raise ValueError("model has no unactuated (floating-base) dofs: it is not a legged robot.")

@@ -14,7 +14,7 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 
-from mppi_jax.robot import Robot
+from mppi_jax.robot import Robot, joint_chain
 
 __all__ = [
     "PlanarBase",
@@ -154,12 +154,8 @@ def leg_joints(robot: Robot) -> tuple[int, int, int]:
     """
     m = robot.mj_model
     actuated = set(int(i) for i in robot.actuated_dofs)
-    chain, body = [], int(m.site_bodyid[robot.contact_sites[0]])
-    while body > 0:
-        here = [int(m.jnt_dofadr[j]) for j in range(m.njnt) if int(m.jnt_bodyid[j]) == body]
-        chain = here + chain
-        body = int(m.body_parentid[body])
-    leg = [i for i in chain if i in actuated]
+    chain = joint_chain(m, int(m.site_bodyid[robot.contact_sites[0]]))
+    leg = [int(m.jnt_dofadr[j]) for j in chain if int(m.jnt_dofadr[j]) in actuated]
     axes = np.round(m.jnt_axis[m.dof_jntid[leg[-3:]]], 9) if leg else np.zeros((0, 3))
     if len(leg) < 3 or not np.allclose(np.abs(axes), [[0, 1, 0]] * 3):
         raise ValueError(
