@@ -36,6 +36,8 @@ __all__ = [
     "SupportRegion",
     "contact_quantities",
     "support_distance",
+    "support_interval",
+    "support_interval_distance",
     "support_region_from_interval",
     "support_region_from_points",
     "wrench6",
@@ -99,6 +101,43 @@ def support_distance(robot: Robot, x: jax.Array) -> jax.Array:
     return out
 
 
+def support_interval(robot: Robot, frames: tuple[tuple[jax.Array, jax.Array], ...]):
+    """The support region's ``(lo, hi)`` along the first contact frame's x axis [m] (traced).
+
+    With one contact site (or several sharing one pair of support sites) it is the fixed
+    ``robot.sole``. With a sole per site (``Robot.soles``: a biped's two feet) it is the
+    span of all the soles where the frames put them, so that it follows a foot set down
+    elsewhere than at the keyframe: on flat ground, the convex hull of the soles.
+
+    Args:
+      robot: the robot.
+      frames: per contact site ``(position (3,), rotation (3, 3))`` in the world.
+    """
+    if len(robot.soles) < 2:
+        return robot.sole
+    p0, R0 = frames[0]
+    ends = []
+    for (p, R), (heel, toe) in zip(frames, robot.soles):
+        # A point at s along site i's x axis, along the first frame's x axis:
+        # x0 . (p_i - p0) + s x0 . x_i  (x0, x_i the frames' x axes, columns 0).
+        off = R0[0, 0] * (p[0] - p0[0]) + R0[1, 0] * (p[1] - p0[1]) + R0[2, 0] * (p[2] - p0[2])
+        dot = R0[0, 0] * R[0, 0] + R0[1, 0] * R[1, 0] + R0[2, 0] * R[2, 0]
+        ends += [off + dot * heel, off + dot * toe]
+    lo, hi = ends[0], ends[0]
+    for e in ends[1:]:
+        lo, hi = jnp.minimum(lo, e), jnp.maximum(hi, e)
+    return lo, hi
+
+
+def support_interval_distance(robot: Robot, frames, x: jax.Array) -> jax.Array:
+    """:func:`support_distance` of ``x`` along the first contact frame's x axis, from
+    :func:`support_interval` (the span of the soles where the frames put them) [m]."""
+    if len(robot.soles) < 2:
+        return support_distance(robot, x)
+    lo, hi = support_interval(robot, frames)
+    return jnp.maximum(lo - x, x - hi)
+
+
 def contact_quantities(
     robot: Robot,
     wrench: jax.Array,
@@ -133,7 +172,10 @@ def contact_quantities(
     fz_safe = jnp.maximum(fz, FZ_MIN)
     zmp_local = jnp.stack([-m_l[1] / fz_safe, m_l[0] / fz_safe])
     zmp = p0 + la.matmul(R0, jnp.concatenate([zmp_local, jnp.zeros(1, zmp_local.dtype)]))
-    dist = support_distance(robot, zmp_local[0] if robot.support.dim == 1 else zmp_local)
+    if len(robot.soles) > 1:  # the span of the soles where they stand
+        dist = support_interval_distance(robot, frames, zmp_local[0])
+    else:
+        dist = support_distance(robot, zmp_local[0] if robot.support.dim == 1 else zmp_local)
     return ContactQuantities(
         zmp_local=zmp_local,
         zmp=zmp,

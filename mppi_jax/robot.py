@@ -39,6 +39,7 @@ _MODELS_DIR = next(
 MODELS = {
     "planar_leg": "planar_leg.xml",
     "planar_leg_free": "planar_leg_free.xml",
+    "planar_biped": "planar_biped.xml",
 }
 
 #: Names of the six rows of a site Jacobian / wrench: force x, y, z then moment x, y, z
@@ -95,7 +96,12 @@ class Robot:
       contact_full_rank: whether ``Jc`` has full row rank at the keyframe; if not, the dynamics
         uses a pseudo-inverse instead of a Cholesky factorisation of ``Jc M^-1 Jc^T``.
       sole: ``(heel, toe)``: the support region along the first contact frame's x axis [m],
-        relative to its origin.
+        relative to its origin, at the keyframe (with several contact sites: the span of
+        all their soles).
+      soles: per contact site its own sole ``(heel, toe)`` along its frame's x axis [m];
+        with several sites the support region is the span of them all where the feet stand
+        (:func:`mppi_jax.contact.support_interval`). Empty where several sites share one
+        pair of support sites: the region is then fixed, ``support``.
       support: the support region as half-planes in the first contact frame
         (:class:`mppi_jax.support.SupportRegion`; from the sole, ``d = 1``).
       q0: keyframe position, shape ``(nq,)``.
@@ -136,6 +142,7 @@ class Robot:
     jcdot: str
     planar_tree: PlanarTree | None
     source_xml: str | None = None
+    soles: tuple[tuple[float, float], ...] = ()
 
     @property
     def nc(self) -> int:
@@ -239,6 +246,22 @@ def _site_id(m: mujoco.MjModel, name: str, role: str) -> int:
     return sid
 
 
+def _support_pairs(support_sites, n: int) -> list[tuple[str, str]]:
+    """``support_sites`` as one ``(heel, toe)`` pair of names per contact site."""
+    given = list(support_sites)
+    if len(given) == 2 and all(isinstance(x, str) for x in given):
+        return [(given[0], given[1])]  # one sole (with several sites: the region, fixed)
+    if len(given) == n and all(
+        not isinstance(p, str) and len(p) == 2 and all(isinstance(x, str) for x in p)
+        for p in given
+    ):
+        return [(p[0], p[1]) for p in given]
+    raise ValueError(
+        f"support_sites={support_sites!r}: give (heel, toe) site names for one contact site, "
+        f"or one (heel, toe) pair per contact site ({n} here)."
+    )
+
+
 def _site_jacobian(m: mujoco.MjModel, d: mujoco.MjData, sid: int) -> np.ndarray:
     jacp = np.zeros((3, m.nv))
     jacr = np.zeros((3, m.nv))
@@ -334,7 +357,7 @@ def load_robot(
     path: str | os.PathLike | mujoco.MjModel = "planar_leg",
     *,
     contact_sites: Sequence[str] = ("foot",),
-    support_sites: tuple[str, str] = ("heel", "toe"),
+    support_sites: Sequence = ("heel", "toe"),
     contact_rows: Sequence[Sequence[str]] | None = None,
     keyframe: str | int = "stance",
     terms: str = "auto",
@@ -352,7 +375,9 @@ def load_robot(
         by the default names), or a compiled ``mujoco.MjModel``.
       contact_sites: names of the sites whose frames the stance contact holds still.
       support_sites: ``(heel, toe)`` site names bounding the sole along the first contact
-        frame's x axis (the support region of the ZMP).
+        frame's x axis (the support region of the ZMP); with several contact sites, one
+        such pair per contact site (e.g. ``(("heel_l", "toe_l"), ("heel_r", "toe_r"))``),
+        and the support region spans all the soles.
       contact_rows: per contact site, which of ``("fx", "fy", "fz", "mx", "my", "mz")`` are
         constrained. By default the rows whose Jacobian is not identically zero (for a planar
         leg: fx, fz, my), found at several random configurations.
@@ -399,7 +424,8 @@ def load_robot(
     if not contact_sites:
         raise ValueError("contact_sites is empty: name at least one contact frame site.")
     sites = tuple(_site_id(m, s, "contact frame") for s in contact_sites)
-    heel, toe = (_site_id(m, s, "support region") for s in support_sites)
+    pairs = _support_pairs(support_sites, len(sites))
+    ends = [tuple(_site_id(m, s, "support region") for s in pair) for pair in pairs]
 
     if isinstance(keyframe, str):
         k = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_KEY, keyframe)
@@ -417,11 +443,18 @@ def load_robot(
     mujoco.mj_forward(m, d)
     q0 = d.qpos.copy()
 
-    # The sole along the first contact frame's x axis.
-    R = d.site_xmat[sites[0]].reshape(3, 3)
-    xs = sorted(float((R.T @ (d.site_xpos[s] - d.site_xpos[sites[0]]))[0]) for s in (heel, toe))
-    if not xs[1] > xs[0]:
-        raise ValueError(f"support sites {support_sites} coincide along the foot axis.")
+    # Each sole along its own contact frame's x axis, and their span along the first's.
+    soles, span = [], []
+    R0 = d.site_xmat[sites[0]].reshape(3, 3)
+    own = sites if len(ends) == len(sites) else sites[:1]  # one pair: the first frame's
+    for site, pair, names in zip(own, ends, pairs):
+        R = d.site_xmat[site].reshape(3, 3)
+        xs = sorted(float((R.T @ (d.site_xpos[e] - d.site_xpos[site]))[0]) for e in pair)
+        if not xs[1] > xs[0]:
+            raise ValueError(f"support sites {tuple(names)} coincide along the foot axis.")
+        soles.append((xs[0], xs[1]))
+        span += [float((R0.T @ (d.site_xpos[e] - d.site_xpos[sites[0]]))[0]) for e in pair]
+    xs = [min(span), max(span)]
 
     if contact_rows is None:
         rng = np.random.default_rng(0)
@@ -489,4 +522,5 @@ def load_robot(
         jcdot=jcdot,
         planar_tree=tree,
         source_xml=source_xml,
+        soles=tuple(soles) if len(soles) == len(sites) else (),
     )

@@ -33,7 +33,7 @@ import numpy as np
 
 from mppi_jax import costs
 from mppi_jax import linalg as la
-from mppi_jax.contact import support_distance
+from mppi_jax.contact import support_interval, support_interval_distance
 from mppi_jax.robot import Robot
 from mppi_jax.robots.planar_leg import defaults
 from mppi_jax.robots.planar_leg.base import PlanarBase, base_state, base_xz, planar_base
@@ -185,7 +185,6 @@ def leg_cost(robot: Robot, base: PlanarBase, *, zmp: str = "smooth", feedforward
     # Joint ranges per dof applied to q: hinges and slides only (nq == nv, planar_base checks).
     q_lo, q_hi = robot.dof_range[:, 0], robot.dof_range[:, 1]
     total_mass = float(np.sum(m.body_mass))
-    heel, toe = robot.sole
 
     def track_terms(params, ref, s):
         c = params.cost
@@ -196,6 +195,7 @@ def leg_cost(robot: Robot, base: PlanarBase, *, zmp: str = "smooth", feedforward
             # Keep the goal-seeking velocity from carrying the capture point past the sole
             # shrunk by the capture margin (world x; the planar foot's x axis is +-world x).
             p0, R0 = s.frames[0]
+            heel, toe = support_interval(robot, s.frames)  # the sole, or the soles' span
             e0 = p0[0] + R0[0, 0] * (heel + c.capture_margin)
             e1 = p0[0] + R0[0, 0] * (toe - c.capture_margin)
             v_lo, v_hi = costs.capture_velocity_bounds(
@@ -232,7 +232,9 @@ def leg_cost(robot: Robot, base: PlanarBase, *, zmp: str = "smooth", feedforward
             p0, R0 = s.frames[0]
             xi = costs.capture_point(s.dyn.com, s.dyn.com_vel, p0[2])
             xi_local = R0[0, 0] * (xi - p0[0])  # along the foot's x axis
-            out["capture"] = costs.zmp_smooth(support_distance(robot, xi_local), c.capture_margin)
+            out["capture"] = costs.zmp_smooth(
+                support_interval_distance(robot, s.frames, xi_local), c.capture_margin
+            )
         cq = s.contact
         out["zmp"] = zmp_term(cq.support_distance, c.zmp_margin)
         out["unilateral"] = costs.unilateral(cq.normal_force, c.fz_min)
