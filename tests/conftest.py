@@ -39,8 +39,10 @@ OTHERS = {
     "dm_control_hopper": ("dm_control", "dm_control/suite/hopper.xml"),
     "gymnasium_hopper": ("gymnasium", "gymnasium/envs/mujoco/assets/hopper.xml"),
 }
+#: The shipped biped on both feet, and standing on its left foot alone (its contact sets).
+BIPEDS = {"planar_biped": "both", "planar_biped_l": "l"}
 #: Every robot whose physics is checked against MuJoCo C.
-ALL_MODELS = MODELS + tuple(OTHERS)
+ALL_MODELS = MODELS + tuple(OTHERS) + tuple(BIPEDS)
 
 
 def other_model(name: str) -> str:
@@ -57,7 +59,14 @@ class _Robots(dict):
     def __missing__(self, key):
         name, dtype = key
         with jax.enable_x64(dtype == "float64"):
-            robot = mj.load_robot(mj.prepare_model(other_model(name)) if name in OTHERS else name)
+            if name in BIPEDS:
+                from mppi_jax.robots.planar_biped import load_biped
+
+                robot = load_biped().on(BIPEDS[name])
+            elif name in OTHERS:
+                robot = mj.load_robot(mj.prepare_model(other_model(name)))
+            else:
+                robot = mj.load_robot(name)
         self[key] = robot
         return robot
 

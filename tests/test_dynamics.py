@@ -18,7 +18,7 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 import pytest
-from conftest import ALL_MODELS, DTYPES, MODELS, OTHERS, random_states
+from conftest import ALL_MODELS, BIPEDS, DTYPES, MODELS, OTHERS, random_states
 
 import mppi_jax as mj
 from mppi_jax.dynamics import com_and_frames, mjx_terms
@@ -26,7 +26,9 @@ from mppi_jax.dynamics import com_and_frames, mjx_terms
 N_STATES = 20
 # The shipped legs in both float types; the models written by others in float64 (their
 # physics against MuJoCo C; float32 rounding is the shipped legs' test).
-MODEL_DTYPES = [(n, d) for n in MODELS for d in DTYPES] + [(n, "float64") for n in OTHERS]
+MODEL_DTYPES = [(n, d) for n in MODELS for d in DTYPES] + [
+    (n, "float64") for n in tuple(OTHERS) + tuple(BIPEDS)
+]
 TERMS_RTOL = {"float32": 1e-5, "float64": 1e-10}
 COND_RTOL = {"float32": 1e-5, "float64": 1e-12}
 
@@ -204,14 +206,15 @@ def _weld_model(robot, solimp):
         spec = mujoco.MjSpec.from_string(robot.source_xml)
     else:
         spec = mujoco.MjSpec.from_file(str(mj.model_path(robot.name)))
-    spec.worldbody.add_body(name="anchor", mocap=True).add_site(name="anchor")
-    eq = spec.add_equality(
-        type=mujoco.mjtEq.mjEQ_WELD,
-        objtype=mujoco.mjtObj.mjOBJ_SITE,
-        name1=robot.mj_model.site(robot.contact_sites[0]).name,
-        name2="anchor",
-    )
-    eq.solimp = [solimp, solimp, 0.001, 0.5, 2]
+    for i, sid in enumerate(robot.contact_sites):  # every foot in the contact set
+        spec.worldbody.add_body(name=f"anchor{i}", mocap=True).add_site(name=f"anchor{i}")
+        eq = spec.add_equality(
+            type=mujoco.mjtEq.mjEQ_WELD,
+            objtype=mujoco.mjtObj.mjOBJ_SITE,
+            name1=robot.mj_model.site(sid).name,
+            name2=f"anchor{i}",
+        )
+        eq.solimp = [solimp, solimp, 0.001, 0.5, 2]
     spec.option.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
     spec.option.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_LIMIT)
     return spec.compile()
@@ -220,14 +223,14 @@ def _weld_model(robot, solimp):
 def _weld_errors(robot, q, qd, tau, qdd, wrench, solimp):
     m = _weld_model(robot, solimp)
     d = mujoco.MjData(m)
-    sid = robot.contact_sites[0]
     e_acc, e_frc = [], []
     for i in range(len(q)):
         d.qpos[:], d.qvel[:], d.ctrl[:] = q[i], qd[i], tau[i] * robot.ctrl_per_torque
         mujoco.mj_kinematics(m, d)
-        quat = np.zeros(4)
-        mujoco.mju_mat2Quat(quat, d.site_xmat[sid])
-        d.mocap_pos[0], d.mocap_quat[0] = d.site_xpos[sid], quat
+        for k, sid in enumerate(robot.contact_sites):
+            quat = np.zeros(4)
+            mujoco.mju_mat2Quat(quat, d.site_xmat[sid])
+            d.mocap_pos[k], d.mocap_quat[k] = d.site_xpos[sid], quat
         mujoco.mj_forward(m, d)
         Jc = _mujoco_terms(robot, q[i], qd[i])[2]
         e_acc.append(_rel(qdd[i], d.qacc))
@@ -258,7 +261,12 @@ def test_matches_mujoco_weld(robots, name):
     assert 5 < frc3 / frc4 < 20 and 5 < acc3 / acc4 < 20, (frc3 / frc4, acc3 / acc4)
 
 
-@pytest.mark.parametrize("name", ALL_MODELS)
+#: The robots whose stance keyframe is statically held: all but the biped on one foot (its
+#: keyframe has both feet down, the CoM between them).
+HELD_AT_KEYFRAME = tuple(n for n in ALL_MODELS if n != "planar_biped_l")
+
+
+@pytest.mark.parametrize("name", HELD_AT_KEYFRAME)
 def test_statics(robots, name):
     """In the stance with the holding torques qdd ~ 0, the foot carries the weight, and on
     the free-pitch leg the ZMP sits under the centre of mass. (On the rail leg the rail also
@@ -277,7 +285,7 @@ def test_statics(robots, name):
     assert abs(cq.force[0]) < 1e-9
     assert cq.inside
     assert np.all(np.abs(tau) <= robot.tau_limits[:, 1])
-    if name == "planar_leg_free":
+    if name == "planar_leg_free" or name in BIPEDS:  # free pitch: the ZMP under the CoM
         d = mujoco.MjData(robot.mj_model)
         d.qpos[:] = robot.q0
         mujoco.mj_forward(robot.mj_model, d)
@@ -285,7 +293,7 @@ def test_statics(robots, name):
         assert abs(float(cq.zmp[0]) - com_x) < 1e-9
 
 
-@pytest.mark.parametrize("name", ALL_MODELS)
+@pytest.mark.parametrize("name", HELD_AT_KEYFRAME)
 def test_statics_hold_in_mujoco(robots, name):
     """The holding torques keep MuJoCo's plant still (real contacts) and its contact force
     matches the predicted wrench to within the soft contact's settling (1 %)."""
@@ -313,7 +321,8 @@ def test_statics_hold_in_mujoco(robots, name):
     # shipped legs' stiff contact (solref 0.004), 2 mm on the others' default (0.02).
     assert abs(moved[2]) < (1e-4 if name in MODELS else 5e-3)
     assert np.max(np.abs(d.qpos - robot.q0)) < 5e-3
-    np.testing.assert_allclose(total[2], lam[1], rtol=1e-2)
+    fz = [i for i, r in enumerate(r for rows in robot.contact_rows for r in rows) if r == 2]
+    np.testing.assert_allclose(total[2], np.sum(lam[fz]), rtol=1e-2)
 
 
 def test_rank_deficient_contact_set(robots):

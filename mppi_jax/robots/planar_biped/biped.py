@@ -87,9 +87,10 @@ def load_biped(
         :func:`mppi_jax.load_robot`.
     """
     if isinstance(model, mujoco.MjModel):
-        m = model
-    else:
-        m = mujoco.MjModel.from_xml_path(str(model_path(str(model))))
+        m = src = model
+    else:  # the file, so that each robot keeps its name and the file it came from
+        src = str(model_path(str(model)))
+        m = mujoco.MjModel.from_xml_path(src)
     feet = feet_of(m)
     if len(feet) != 2:
         raise ValueError(
@@ -99,7 +100,7 @@ def load_biped(
 
     def robot(which):
         return load_robot(
-            m,
+            src,
             contact_sites=tuple("foot_" + s for s in which),
             support_sites=tuple(("heel_" + s, "toe_" + s) for s in which)
             if len(which) > 1
@@ -108,11 +109,11 @@ def load_biped(
             **options,
         )
 
-    name = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_MODEL, 0) or "biped"
+    double = robot(feet)
     return Biped(
-        name=name,
+        name=double.name,
         feet=(feet[0], feet[1]),
-        double=robot(feet),
+        double=double,
         single=(robot(feet[:1]), robot(feet[1:])),
     )
 

@@ -17,15 +17,20 @@ def default_sigma(biped: Biped, support: str = BOTH) -> np.ndarray:
     """The noise ``(nu,)`` on the contact set ``support``, a fraction of each torque limit.
 
     The planar-leg family's (:func:`mppi_jax.robots.planar_leg.default_sigma`), scaled per
-    joint by its effective inertia on this contact set over that with both feet down
-    (:func:`joint_inertia`; at most 1): the noise then accelerates each joint of a lifted
-    leg as much as it does when the leg's foot is down. A lifted ankle moves only the foot
-    (on the shipped biped 1.3 % of what it moves standing), and the noise fit to balance
-    the body would fling it about.
+    joint by the square root of its effective inertia on this contact set over that with
+    both feet down (:func:`joint_inertia`; at most 1). A lifted leg's joints move only the
+    leg below them (a lifted ankle on the shipped biped: 1.3 % of the inertia it moves
+    standing), and the noise fit to balance the body flings them about: the foot's pitch
+    wandered and its toe touched down. Scaled by the whole ratio (the same acceleration as
+    standing) the lifted ankle's noise was too small to correct its own drift within the
+    horizon (its pitch wandered to 0.27 rad and the toe touched down within 5 s); by the
+    square root, between the same torque and the same acceleration, the foot held its
+    height to 0.1 mm and its pitch to 0.03 rad (``docs/biped.md``). A measured choice
+    between two derived ends, not a derivation.
     """
     robot = biped.on(support)
     ratio = joint_inertia(robot) / joint_inertia(biped.double)
-    return planar_leg.default_sigma(robot) * np.minimum(ratio, 1.0)
+    return planar_leg.default_sigma(robot) * np.sqrt(np.minimum(ratio, 1.0))
 
 
 def make_controller(biped: Biped, support: str, task: Task, **config) -> Controller:
