@@ -62,8 +62,12 @@ def main() -> None:
             m["seed"] = seed
             m["phase_end_s"] = [float(e) * 0.005 if e >= 0 else None for e in log.phase_end]
             results["cases"][name].append(m)
-            print(name, seed, {k: m[k] for k in ("success", "failed", "max_slip", "lift_min")},
-                  flush=True)
+            print(
+                name,
+                seed,
+                {k: m[k] for k in ("success", "failed", "max_slip", "lift_min")},
+                flush=True,
+            )
         results["wall_s"] = time.perf_counter() - t0
         write_atomic(args.out / "biped.json", json.dumps(results, indent=1))
     lines = [

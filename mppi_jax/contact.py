@@ -130,8 +130,10 @@ def support_interval(robot: Robot, frames: tuple[tuple[jax.Array, jax.Array], ..
 
 
 def support_interval_distance(robot: Robot, frames, x: jax.Array) -> jax.Array:
-    """:func:`support_distance` of ``x`` along the first contact frame's x axis, from
-    :func:`support_interval` (the span of the soles where the frames put them) [m]."""
+    """:func:`support_distance` of ``x`` along the first contact frame's x axis [m].
+
+    From :func:`support_interval`: the span of the soles where the frames put them.
+    """
     if len(robot.soles) < 2:
         return support_distance(robot, x)
     lo, hi = support_interval(robot, frames)

@@ -252,8 +252,7 @@ def _support_pairs(support_sites, n: int) -> list[tuple[str, str]]:
     if len(given) == 2 and all(isinstance(x, str) for x in given):
         return [(given[0], given[1])]  # one sole (with several sites: the region, fixed)
     if len(given) == n and all(
-        not isinstance(p, str) and len(p) == 2 and all(isinstance(x, str) for x in p)
-        for p in given
+        not isinstance(p, str) and len(p) == 2 and all(isinstance(x, str) for x in p) for p in given
     ):
         return [(p[0], p[1]) for p in given]
     raise ValueError(

@@ -9,10 +9,12 @@ Example::
     mppi-leg weights --model planar_leg_free
     mppi-leg check-model my_hopper.xml
     mppi-leg run --model my_hopper.xml --task hold
+    mppi-leg biped --foot l --stand 5      # the planar biped stands on its left foot
 
 (``sweep``: see :mod:`mppi_jax.sweep`; ``weights``: every cost weight, cost setting and
 governor parameter with its default for a model; ``check-model``: what a model file has,
-lacks, and what :func:`mppi_jax.prepare_model` infers; ``--model`` takes a shipped model's
+lacks, and what :func:`mppi_jax.prepare_model` infers; ``biped``: the planar biped's
+episodes, :mod:`.biped`; ``--model`` takes a shipped model's
 name or an MJCF file; ``mppi-leg`` alone prints the help, ``mppi-leg --version`` the
 versions.)
 
@@ -44,7 +46,7 @@ Exit codes (:func:`main`):
 
 Nothing outside this package imports it: it is the top layer (``options``: argument types
 and shared options; ``output``: the output folder and its files; ``run``, ``replay``,
-``sweep_command``, ``weights``: the commands).
+``sweep_command``, ``weights``, ``check_model``, ``biped``: the commands).
 """
 
 from __future__ import annotations
@@ -203,6 +205,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     c.add_argument("file", metavar="FILE", help="an MJCF file (or a shipped model's name)")
     c.add_argument("--foot-body", default=None, help="the body that stands on the ground")
+    from mppi_jax.cli.biped import add_parser as _add_biped_parser
+
+    _add_biped_parser(sub, MODELS)
     return p
 
 
@@ -357,6 +362,10 @@ def _command(args, parser) -> int:
         from mppi_jax.cli.check_model import check_model
 
         return check_model(args)
+    if args.command == "biped":
+        from mppi_jax.cli.biped import biped
+
+        return biped(args)
     if args.command == "weights":
         from mppi_jax.cli.weights import weights
 

@@ -20,7 +20,7 @@ from typing import NamedTuple
 from mppi_jax.controller import Controller
 from mppi_jax.prepare import prepare_model
 from mppi_jax.robot import MODELS, Robot, load_robot, model_path
-from mppi_jax.robots import planar_leg
+from mppi_jax.robots import planar_biped, planar_leg
 
 __all__ = [
     "FAMILIES",
@@ -30,11 +30,12 @@ __all__ = [
     "load",
     "model_label",
     "task_names",
+    "planar_biped",
     "planar_leg",
 ]
 
-#: The robot families, by name.
-FAMILIES: dict[str, ModuleType] = {planar_leg.NAME: planar_leg}
+#: The robot families, by name (asked in this order: a biped is also a planar base).
+FAMILIES: dict[str, ModuleType] = {planar_biped.NAME: planar_biped, planar_leg.NAME: planar_leg}
 
 
 def family_of(robot: Robot) -> ModuleType:
@@ -73,6 +74,8 @@ class Setup(NamedTuple):
 
 @functools.lru_cache(maxsize=8)
 def _robot(model: str) -> Robot:
+    if model in planar_biped.MODELS:  # both feet down
+        return planar_biped.load_biped(model).double
     return load_robot(model)
 
 
@@ -157,6 +160,12 @@ def build(
     """
     robot = load(model)
     fam = family_of(robot)
+    if fam is planar_biped:
+        raise ValueError(
+            f"{model}: the biped's episodes change their contact set between ticks and run "
+            "through mppi_jax.robots.planar_biped.run_biped (mppi-leg biped), not a named "
+            "task of one controller."
+        )
     kind = fam.scenario(task).kind
     # The family's defaults given explicitly (a replayed run's, a sweep's) are the same
     # controller as None: one cache entry, one compile.

@@ -18,7 +18,6 @@ Example::
 from __future__ import annotations
 
 from mppi_jax.robot import Robot
-from mppi_jax.robots import planar_leg
 from mppi_jax.robots.planar_biped.biped import BOTH, Biped, feet_of, joint_inertia, load_biped
 from mppi_jax.robots.planar_biped.defaults import default_sigma, make_controller
 from mppi_jax.robots.planar_biped.episode import (
@@ -32,7 +31,6 @@ from mppi_jax.robots.planar_biped.episode import (
 )
 from mppi_jax.robots.planar_biped.tasks import BipedParams, biped_task, default_weights
 from mppi_jax.robots.planar_leg.base import why_not_planar_leg
-from mppi_jax.types import Task
 
 __all__ = [
     "NAME",

@@ -34,8 +34,11 @@ def default_sigma(biped: Biped, support: str = BOTH) -> np.ndarray:
 
 
 def make_controller(biped: Biped, support: str, task: Task, **config) -> Controller:
-    """The controller of the contact set ``support``: the planar-leg family's defaults (all
-    from the model: horizon, rollout step, observer, temperature) and :func:`default_sigma`."""
+    """The controller of the contact set ``support``.
+
+    The planar-leg family's defaults (all from the model: horizon, rollout step, observer,
+    temperature) and :func:`default_sigma`.
+    """
     robot = biped.on(support)
     return _make_controller(
         robot,

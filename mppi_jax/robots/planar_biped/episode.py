@@ -79,8 +79,9 @@ class Phase(NamedTuple):
       duration: how long the phase lasts [s]; for ``until`` other than ``"time"``, how long
         it may take before the episode fails.
       until: ``"time"``, ``"reached"`` (the base within :data:`REACH_TOL` of the goal and
-        slower than :data:`SETTLED_SPEED`), ``"unloaded"`` (both feet down: the foot ``unload`` names carries
-        less than :data:`UNLOADED` of the weight for :data:`UNLOADED_TIME`) or
+        slower than :data:`SETTLED_SPEED`), ``"unloaded"`` (both feet down: the foot
+        ``unload`` names carries less than :data:`UNLOADED` of the weight for
+        :data:`UNLOADED_TIME`) or
         ``"touchdown"`` (one foot down: the lifted foot carries more than :data:`TOUCHDOWN`).
       unload: both feet down, the foot whose load is asked off (or None).
       swing: one foot down, the lifted foot's target relative to where it left the floor,
@@ -143,14 +144,18 @@ def _controllers(biped: Biped, num_samples: int, horizon: int | None):
 
 
 def controllers(biped: Biped, *, num_samples: int = 100, horizon: int | None = None) -> dict:
-    """One controller per contact set (``"both"`` and each foot), the family's defaults
-    (cached: building them again compiles nothing new)."""
+    """One controller per contact set (``"both"`` and each foot), the family's defaults.
+
+    Cached: building them again compiles nothing new.
+    """
     return _controllers(biped, int(num_samples), horizon)
 
 
 def _stance_x(biped: Biped, foot: str) -> float:
-    """The base x that puts the centre of mass over the middle of ``foot``'s sole, at the
-    keyframe's pose (the base-to-CoM offset of the stance)."""
+    """The base x that puts the centre of mass over the middle of ``foot``'s sole.
+
+    At the keyframe's pose: the base-to-CoM offset of the stance.
+    """
     r = biped.on(foot)
     m = r.mj_model
     d = mujoco.MjData(m)
@@ -172,8 +177,10 @@ def goal_phases(biped: Biped, goal, duration: float = 10.0) -> list[Phase]:
 def lift_phases(
     biped: Biped, foot: str | None = None, *, stand: float = 5.0, settle: float = 1.0
 ) -> list[Phase]:
-    """Shift the weight onto ``foot`` (default the first), lift the other, stand on
-    ``foot`` for ``stand`` seconds, set the other down and come back to the middle on both.
+    """Stand on ``foot`` (default the first) for ``stand`` seconds with the other lifted.
+
+    The weight shifts onto ``foot``, the other foot is lifted, held up, set down, and the
+    base comes back to the middle on both feet.
 
     The base first moves on both feet until the centre of mass is over ``foot``'s sole (its
     x at the keyframe's base-to-CoM offset from the sole's middle; its height the
@@ -252,7 +259,9 @@ def run_biped(
         if p.until not in UNTIL:
             raise ValueError(f"phase {p.name!r}: until={p.until!r}: choose one of {UNTIL}.")
         if p.until == "unloaded" and (p.support != BOTH or p.unload not in biped.feet):
-            raise ValueError(f"phase {p.name!r}: 'unloaded' needs both feet down and unload=a foot.")
+            raise ValueError(
+                f"phase {p.name!r}: 'unloaded' needs both feet down and unload=a foot."
+            )
         if p.until == "touchdown" and p.support == BOTH:
             raise ValueError(f"phase {p.name!r}: 'touchdown' needs one foot down.")
         if not (p.duration > 0 and math.isfinite(p.duration)):
@@ -393,8 +402,8 @@ def biped_metrics(log: BipedLog, biped: Biped, phases: list[Phase]) -> dict:
     (``contact_kept``) and, from where each was last set down, not move more than
     :data:`SLIP_TOL` (``max_slip``); in a phase with a foot lifted for its whole time (its
     ``until`` is ``"time"``), that foot's sole must be off the floor from :data:`LIFT_TIME`
-    after the phase starts (``lift_min``, its least height) and carry nothing. Each timed phase on both feet whose goal differs from
-    the previous is judged on reaching it within :data:`REACH_TOL` (``reach``: its final
+    after the phase starts (``lift_min``, its least height) and carry nothing. Each timed
+    phase on both feet is judged on reaching it within :data:`REACH_TOL` (``reach``: its final
     error and the time to within it). ``success``: every phase done, nothing non-finite,
     every tick ``ok``, contact kept, slip under the tolerance, lifted feet up, goals reached.
     """

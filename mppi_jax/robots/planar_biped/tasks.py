@@ -95,8 +95,10 @@ def default_weights(robot: Robot) -> dict:
 
 
 def swing_frame(biped: Biped, stance: str, q: jax.Array, qd: jax.Array):
-    """The lifted foot's contact site where ``stance`` is down: world ``(x, z)``, its
-    velocity ``(vx, vz)``, and its rotation ``(3, 3)`` (traced)."""
+    """The lifted foot's contact site where ``stance`` is down (traced).
+
+    Returns its world ``(x, z)``, its velocity ``(vx, vz)`` and its rotation ``(3, 3)``.
+    """
     swing = biped.on(biped.other(stance))
     p, R = dynamics.com_and_frames(swing, q)[1][0]
     v = la.matmul(dynamics.rigid_body_terms(swing, q, qd).Jc, qd)  # rows fx, fz, my
@@ -126,8 +128,7 @@ def biped_task(biped: Biped, support: str = BOTH, *, zmp: str = "smooth") -> Tas
     # Where each foot's site stands at the keyframe: the default swing target.
     q0 = jnp.asarray(robot.q0, dtype)
     home = {
-        s: np.asarray(dynamics.com_and_frames(biped.on(s), q0)[1][0][0], float)
-        for s in biped.feet
+        s: np.asarray(dynamics.com_and_frames(biped.on(s), q0)[1][0][0], float) for s in biped.feet
     }
 
     def stage_cost(params, ref, s):
@@ -195,7 +196,10 @@ def biped_task(biped: Biped, support: str = BOTH, *, zmp: str = "smooth") -> Tas
             swing = home[other][[0, 2]]
         sw = check_array("swing", swing, (2,), dtype, "a finite foot position (x, z) in metres")
         un = check_array(
-            "unload", np.zeros(2) if unload is None else unload, (2,), dtype,
+            "unload",
+            np.zeros(2) if unload is None else unload,
+            (2,),
+            dtype,
             "one number from 0 to 1 per foot",
         )
         if np.any(un < 0) or np.any(un > 1):

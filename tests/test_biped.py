@@ -1,0 +1,212 @@
+"""The planar biped: its contact sets, support region, task terms, noise and closed loop.
+
+Its physics against MuJoCo C (terms, Jcdot, the contact condition, a weld of every foot in
+the contact set, the statics) is in ``tests/test_dynamics.py`` with the other robots.
+"""
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+import pytest
+
+import mppi_jax as mj
+from mppi_jax.contact import support_interval
+from mppi_jax.robots import planar_biped as pb
+from mppi_jax.robots.planar_leg import default_sigma as leg_sigma
+from mppi_jax.types import State, Step
+
+
+@pytest.fixture(scope="module")
+def biped():
+    return pb.load_biped()
+
+
+def test_contact_sets(biped):
+    assert biped.feet == ("l", "r")
+    m = biped.double.mj_model
+    assert [m.site(s).name for s in biped.double.contact_sites] == ["foot_l", "foot_r"]
+    assert [m.site(s).name for s in biped.single[1].contact_sites] == ["foot_r"]
+    assert biped.on("r") is biped.single[1] and biped.on(pb.BOTH) is biped.double
+    assert biped.double.nc == 6 and biped.single[0].nc == 3
+    # Each sole from its own heel and toe sites; the region spans both at the keyframe:
+    # the left sole from -0.05 to 0.15 m of its ankle, the right's toe 0.31 m ahead of it.
+    np.testing.assert_allclose(biped.double.soles, [(-0.05, 0.15)] * 2, atol=1e-9)
+    np.testing.assert_allclose(biped.double.sole, (-0.05, 0.31), atol=1e-6)
+    assert biped.single[0].sole == pytest.approx((-0.05, 0.15))
+    assert pb.accepts(biped.double) == []
+    assert mj.robots.family_of(biped.double) is pb
+    with pytest.raises(ValueError, match="choose 'both' or a foot"):
+        biped.on("x")
+
+
+def test_one_foot_is_not_a_biped():
+    m = mujoco.MjModel.from_xml_path(str(mj.model_path("planar_leg_free")))
+    with pytest.raises(ValueError, match="two feet, each with sites foot_<s>"):
+        pb.load_biped(m)
+
+
+def test_support_region_follows_the_feet(biped):
+    """The span of the soles is computed where the frames put the feet: a foot set down
+    5 cm further ahead moves the region's front edge by as much."""
+    robot = biped.double
+    frames = mj.contact_frame(robot, jnp.asarray(robot.q0, robot.dtype))
+    lo, hi = map(float, support_interval(robot, frames))
+    assert (lo, hi) == pytest.approx(robot.sole, abs=1e-6)
+    (p0, R0), (p1, R1) = frames
+    moved = ((p0, R0), (p1 + jnp.asarray([0.05, 0.0, 0.0], p1.dtype), R1))
+    lo2, hi2 = map(float, support_interval(robot, moved))
+    assert lo2 == pytest.approx(lo, abs=1e-6) and hi2 == pytest.approx(hi + 0.05, abs=1e-6)
+    # One foot: its own sole, fixed.
+    assert support_interval(biped.single[0], frames[:1]) == biped.single[0].sole
+
+
+def test_noise_by_contact_set(biped):
+    """Both feet down: the planar-leg family's noise. On one foot, the lifted leg's joints,
+    which move only the leg below them, get less (the ankle least); the standing leg's
+    barely change."""
+    both = pb.default_sigma(biped, pb.BOTH)
+    np.testing.assert_allclose(both, leg_sigma(biped.double))
+    on_l = pb.default_sigma(biped, "l")
+    inertia = pb.joint_inertia(biped.on("l")) / pb.joint_inertia(biped.double)
+    np.testing.assert_allclose(on_l, both * np.sqrt(np.minimum(inertia, 1.0)))
+    assert on_l[3] < both[3] and np.all(on_l[4:] < 0.5 * both[4:]) and on_l[5] < 0.2 * both[5]
+    np.testing.assert_allclose(on_l[:3], both[:3], rtol=0.05)
+
+
+def _step(robot, q, tau):
+    """One rollout step as a task's cost sees it, at rest at q under the torques tau."""
+    with jax.enable_x64(False):
+        q = jnp.asarray(q, robot.dtype)
+        qd = jnp.zeros(robot.nv, robot.dtype)
+        dyn = mj.contact_dynamics(robot, q, qd, jnp.asarray(tau, robot.dtype))
+        cq = mj.contact_quantities(robot, dyn.wrench, dyn.frames)
+        return Step(
+            k=jnp.asarray(0),
+            x=State(q, qd),
+            dyn=dyn,
+            contact=cq,
+            u=jnp.zeros(robot.nu, robot.dtype),
+            tau=jnp.asarray(tau, robot.dtype),
+            stop_side=None,
+            frames=dyn.frames,
+        )
+
+
+def test_task_terms_per_foot(biped):
+    """Both feet down: the terms see each foot's own load. At the holding torques each
+    foot's centre of pressure is inside its sole; a right-ankle torque that moves that
+    foot's centre of pressure past its toe costs foot_cop while the sum's ZMP may stay
+    inside the span; unloading a foot costs its force over the weight."""
+    robot = biped.double
+    task = pb.biped_task(biped, pb.BOTH)
+    home = np.asarray(mj.robots.planar_leg.stance(robot))
+    params = task.make_params(goal=home, unload=(0.0, 1.0))
+    ref = jnp.concatenate([params.goal, params.swing])
+    tau0 = np.asarray(mj.static_torques(robot, jnp.asarray(robot.q0, robot.dtype))[0])
+    s0 = _step(robot, robot.q0, tau0)
+    terms = task.stage_cost(params, ref, s0)
+    assert float(terms["foot_cop"]) == 0.0
+    w = np.asarray(mj.contact.wrench6(robot, s0.dyn.wrench))
+    weight = float(np.sum(robot.mj_model.body_mass) * 9.81)
+    assert float(terms["unload"]) == pytest.approx((abs(w[1, 2]) + abs(w[1, 0])) / weight, rel=1e-4)
+    tipped = tau0.copy()
+    tipped[5] += 15.0  # the right ankle: about 15 N m / 59 N = 25 cm of centre of pressure
+    terms = task.stage_cost(params, ref, _step(robot, robot.q0, tipped))
+    assert float(terms["foot_cop"]) > 1.0
+
+
+def test_task_terms_lifted_foot(biped):
+    """One foot down: the lifted foot's target error is where its site is from the target."""
+    robot = biped.on("l")
+    task = pb.biped_task(biped, "l")
+    home = np.asarray(mj.robots.planar_leg.stance(robot))
+    at_rest = task.make_params(goal=home)  # default target: where the right foot stands
+    up = task.make_params(goal=home, swing=np.asarray(at_rest.swing) + [0.0, 0.03])
+    tau0 = np.asarray(mj.static_torques(robot, jnp.asarray(robot.q0, robot.dtype))[0])
+    s = _step(robot, robot.q0, tau0)
+    for params, err in ((at_rest, 0.0), (up, 0.03)):
+        ref = jnp.concatenate([params.goal, params.swing])
+        terms = task.stage_cost(params, ref, s)
+        assert float(terms["swing"]) == pytest.approx(err**2, abs=1e-9)
+        assert float(terms["swing_pitch"]) < 1e-10
+        assert "foot_cop" not in terms and "unload" not in terms
+    with pytest.raises(ValueError, match="unload"):
+        task.make_params(goal=home, unload=(0.0, 2.0))
+
+
+def test_bad_phases(biped):
+    home = tuple(mj.robots.planar_leg.stance(biped.double))
+    with pytest.raises(ValueError, match="phases is empty"):
+        pb.run_biped(biped, [])
+    with pytest.raises(ValueError, match="until='later'"):
+        pb.run_biped(biped, [pb.Phase(pb.BOTH, home, 1.0, until="later")])
+    with pytest.raises(ValueError, match="'unloaded' needs both feet down"):
+        pb.run_biped(biped, [pb.Phase("l", home, 1.0, until="unloaded", unload="r")])
+    with pytest.raises(ValueError, match="'touchdown' needs one foot down"):
+        pb.run_biped(biped, [pb.Phase(pb.BOTH, home, 1.0, until="touchdown")])
+    with pytest.raises(ValueError, match="choose 'both' or a foot"):
+        pb.run_biped(biped, [pb.Phase("x", home, 1.0)])
+
+
+def _log(n, phases, **change):
+    """A synthetic episode: both feet still and loaded, phase by phase."""
+    per = n // len(phases)
+    base = dict(
+        t=np.arange(n) * 0.005,
+        phase=np.repeat(np.arange(len(phases)), per),
+        support=tuple(p.support for p in phases),
+        q=np.zeros((n, 9)),
+        qd=np.zeros((n, 9)),
+        tau=np.zeros((n, 6)),
+        position=np.tile([0.0, 0.664], (n, 1)),
+        fz=np.full((n, 2), 59.0),
+        fx=np.zeros((n, 2)),
+        n_contacts=np.full((n, 2), 4),
+        site=np.tile([[-0.13, 0.0], [0.03, 0.0]], (n, 1, 1)),
+        sole_height=np.zeros((n, 2)),
+        compute_time=np.full(n, 1e-3),
+        ok=np.ones(n, bool),
+        phase_end=np.arange(1, len(phases) + 1) * per,
+        failed="",
+    )
+    base.update(change)
+    return pb.BipedLog(**base)
+
+
+def test_metrics_fail_what_they_should(biped):
+    """The judge of an episode fails a foot that slips, a lifted foot that carries load or
+    touches the floor, and a lost contact; it passes the clean episode."""
+    home = (0.0, 0.664)
+    phases = [pb.Phase(pb.BOTH, home, 1.0), pb.Phase("l", home, 1.0), pb.Phase(pb.BOTH, home, 1.0)]
+    n = 600
+    lifted = (np.arange(n) >= 200) & (np.arange(n) < 400)
+    fz = np.where(lifted[:, None] & (np.arange(2) == 1), 0.0, 59.0)
+    height = np.where(lifted[:, None] & (np.arange(2) == 1), 0.02, 0.0)
+    good = pb.biped_metrics(_log(n, phases, fz=fz, sole_height=height), biped, phases)
+    assert good["success"], good
+    site = np.tile([[-0.13, 0.0], [0.03, 0.0]], (n, 1, 1))
+    site[500:, 0, 0] += 0.002  # the left foot slides 2 mm
+    slid = pb.biped_metrics(_log(n, phases, fz=fz, sole_height=height, site=site), biped, phases)
+    assert not slid["success"] and slid["max_slip"] == pytest.approx(0.002)
+    loaded = fz.copy()
+    loaded[350, 1] = 5.0  # the lifted foot touches down
+    touched = pb.biped_metrics(_log(n, phases, fz=loaded, sole_height=height), biped, phases)
+    assert not touched["success"] and touched["lifted_load"] == 5.0
+    lost = fz.copy()
+    lost[450, 0] = 0.0
+    dropped = pb.biped_metrics(_log(n, phases, fz=lost, sole_height=height), biped, phases)
+    assert not dropped["success"] and dropped["contact_lost_in_phases"] == [2]
+
+
+@pytest.mark.slow
+def test_stand_on_one_foot(biped):
+    """The whole lift on the MuJoCo C plant with the defaults: weight onto the left foot,
+    the right lifted and held up, set down, back to the middle; every phase done, the
+    feet that should be down never lose contact or slip 1 mm, the lifted one is up."""
+    phases = pb.lift_phases(biped, "l", stand=1.0, settle=0.5)
+    log = pb.run_biped(biped, phases, seed=1)
+    m = pb.biped_metrics(log, biped, phases)
+    assert m["success"], m
+    assert m["lift_min"] > 0.01
+    assert m["phases_done"] == len(phases)
