@@ -210,3 +210,17 @@ def test_stand_on_one_foot(biped):
     assert m["success"], m
     assert m["lift_min"] > 0.01
     assert m["phases_done"] == len(phases)
+
+
+def test_cli_refusals_and_check_model(capsys):
+    """The command line names what is wrong before anything compiles, and check-model
+    reports the biped's contact sets."""
+    from mppi_jax.cli import main
+
+    assert main(["biped", "--foot", "x"]) == 2
+    assert "--foot 'x': the feet are ['l', 'r']" in capsys.readouterr().err
+    assert main(["run", "--model", "planar_biped", "--task", "hold"]) == 2
+    assert "mppi-leg biped" in capsys.readouterr().err
+    assert main(["check-model", "planar_biped"]) == 0
+    out = capsys.readouterr().out
+    assert "family: planar_biped (feet l, r)" in out and "mppi-leg biped" in out

@@ -26,6 +26,10 @@ def report(path: str, foot_body: str | None = None) -> list[str]:
         f"model {path}",
         f"  {m.nq} positions, {m.nv} dofs, {m.nu} motors, timestep {m.opt.timestep:g} s",
     ]
+    from mppi_jax.robots import planar_biped
+
+    if len(planar_biped.feet_of(m)) == 2 and foot_body is None:
+        return lines + _biped_report(path)
     prep = prepare_model(path, foot_body=foot_body)
     lines += ["prepared:"] + [f"  {n}" for n in prep.notes]
     robot = load_robot(prep)
@@ -54,6 +58,21 @@ def report(path: str, foot_body: str | None = None) -> list[str]:
     gains = make_plant_params(robot)
     lines.append(f"  Eq 4 gains: Kp {gains.kp.round(3).tolist()}, Kd {gains.kd.round(4).tolist()}")
     lines.append(f"usable: mppi-leg run --model {path} --task hold")
+    return lines
+
+
+def _biped_report(path: str) -> list[str]:
+    """The lines for a biped (two feet named foot_<s>, heel_<s>, toe_<s>): its contact sets."""
+    from mppi_jax.robots import planar_biped as pb
+
+    b = pb.load_biped(path)
+    lines = [f"family: {pb.NAME} (feet {', '.join(b.feet)}): a robot per contact set"]
+    for support in (pb.BOTH,) + b.feet:
+        r = b.on(support)
+        sigma = pb.default_sigma(b, support) * np.abs(r.tau_limits).min(axis=1)
+        lines.append(f"  {support}: {r!r}")
+        lines.append(f"    noise {np.round(sigma, 3).tolist()} N m")
+    lines.append(f"usable: mppi-leg biped --model {path} --task lift")
     return lines
 
 
