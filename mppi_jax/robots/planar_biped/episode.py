@@ -36,6 +36,7 @@ __all__ = [
     "LIFT_HEIGHT",
     "UNLOADED",
     "TOUCHDOWN",
+    "TOUCHDOWN_TIME",
     "TOUCHDOWN_DEPTH",
     "Phase",
     "BipedLog",
@@ -52,8 +53,10 @@ LIFT_HEIGHT = 0.03
 UNLOADED = 0.05
 #: ... held for this long [s].
 UNLOADED_TIME = 0.0
-#: A lowered foot has touched down above this fraction of the weight.
+#: A lowered foot has touched down above this fraction of the weight ...
 TOUCHDOWN = 0.05
+#: ... held for this long [s] (a first touch may bounce: the foot is then not yet down).
+TOUCHDOWN_TIME = 0.02
 #: A lowered foot is asked this far below where it stood [m], so that it meets the floor.
 TOUCHDOWN_DEPTH = 0.005
 #: A lifted foot is judged (off the floor, carrying nothing) from this long after it lifts [s].
@@ -82,7 +85,8 @@ class Phase(NamedTuple):
         slower than :data:`SETTLED_SPEED`), ``"unloaded"`` (both feet down: the foot
         ``unload`` names carries less than :data:`UNLOADED` of the weight for
         :data:`UNLOADED_TIME`) or
-        ``"touchdown"`` (one foot down: the lifted foot carries more than :data:`TOUCHDOWN`).
+        ``"touchdown"`` (one foot down: the lifted foot carries more than :data:`TOUCHDOWN`
+        for :data:`TOUCHDOWN_TIME`).
       unload: both feet down, the foot whose load is asked off (or None).
       swing: one foot down, the lifted foot's target relative to where it left the floor,
         ``(dx, dz)`` [m].
@@ -377,7 +381,8 @@ def run_biped(
                     break
             elif ph.until == "touchdown":
                 j = biped.feet.index(biped.other(ph.support))
-                if rows["fz"][k - 1, j] > TOUCHDOWN * weight:
+                held = held + 1 if rows["fz"][k - 1, j] > TOUCHDOWN * weight else 0
+                if held * dt >= TOUCHDOWN_TIME - 1e-9:
                     break
         else:
             if ph.until != "time":
