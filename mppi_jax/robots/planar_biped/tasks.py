@@ -32,7 +32,13 @@ from mppi_jax.robot import Robot
 from mppi_jax.robots.planar_biped.biped import BOTH, Biped
 from mppi_jax.robots.planar_leg import defaults as leg_defaults
 from mppi_jax.robots.planar_leg.base import base_state, base_xz, planar_base
-from mppi_jax.robots.planar_leg.tasks import TRACK_TERMS, CostSettings, leg_cost, make_settings
+from mppi_jax.robots.planar_leg.tasks import (
+    TRACK_TERMS,
+    CostSettings,
+    leg_cost,
+    make_settings,
+    noise_from_left,
+)
 from mppi_jax.sim.metrics import time_to_within
 from mppi_jax.task import check_array, check_weights, weighted_sum
 from mppi_jax.types import Task
@@ -186,8 +192,7 @@ def biped_task(biped: Biped, support: str = BOTH, *, zmp: str = "smooth") -> Tas
         if not double:
             ps, vs, _ = swing_frame(biped, support, x0.q, x0.qd)
             left = jnp.maximum(left, jnp.sqrt(la.small_sum(jnp.square(ps + vs / omega - row[2:4]))))
-        floor = jnp.clip(c.noise_floor, 1e-3, 1.0)
-        return jnp.clip(left / jnp.maximum(c.noise_length, 1e-9), floor, 1.0)
+        return noise_from_left(c, left)
 
     def make_params(goal, swing=None, unload=None, weights=None, settings=None) -> BipedParams:
         g = check_array("goal", goal, (2,), dtype, "a finite base position (x, z) in metres")

@@ -62,6 +62,7 @@ __all__ = [
     "goal_task",
     "closest_point",
     "goal_metrics",
+    "noise_from_left",
 ]
 
 #: A reachable goal: the base within this of it [m] ...
@@ -314,6 +315,15 @@ def goal_metrics(log, robot: Robot, goal) -> dict:
     }
 
 
+def noise_from_left(c: CostSettings, left: jax.Array) -> jax.Array:
+    """The noise factor for ``left``, a capture point's distance from its target [m].
+
+    ``left / noise_length`` clipped to ``[noise_floor, 1]``: the goal task's, and the biped's.
+    """
+    floor = jnp.clip(c.noise_floor, 1e-3, 1.0)
+    return jnp.clip(left / jnp.maximum(c.noise_length, 1e-9), floor, 1.0)
+
+
 def goal_task(
     robot: Robot,
     *,
@@ -373,9 +383,7 @@ def goal_task(
         # push moves the velocity, and the noise is whole again at once.
         c = params.cost
         p, v, _, _ = base_state(base, x0.q, x0.qd)
-        left = jnp.sqrt(la.small_sum(jnp.square(p + v / omega - ref[0])))
-        floor = jnp.clip(c.noise_floor, 1e-3, 1.0)
-        return jnp.clip(left / jnp.maximum(c.noise_length, 1e-9), floor, 1.0)
+        return noise_from_left(c, jnp.sqrt(la.small_sum(jnp.square(p + v / omega - ref[0]))))
 
     return Task(
         name="goal" + ("+governor" if gov is not None else ""),
