@@ -74,6 +74,32 @@ def test_noise_by_contact_set(biped):
     np.testing.assert_allclose(on_l[:3], both[:3], rtol=0.05)
 
 
+@pytest.mark.slow  # compiles the three controllers (about 35 s each here), which the lift reuses
+def test_controllers_tick(biped):
+    """Each contact set's controller: 20 ticks fed their own prediction, finite, within the
+    torque limits, one state layout for all (the closed loop hands it on), no recompile."""
+    ctrls = pb.controllers(biped)
+    home = np.asarray(mj.robots.planar_leg.stance(biped.double))
+    state = None
+    for support, ctrl in ctrls.items():
+        robot = biped.on(support)
+        params = ctrl.make_params(goal=home)
+        q, qd = np.asarray(robot.q0, np.float32), np.zeros(robot.nv, np.float32)
+        fresh = ctrl.init(params, q, jax.random.key(0))
+        if state is not None:
+            assert jax.tree.structure(state) == jax.tree.structure(fresh)
+        state, sizes = fresh, []
+        for _ in range(20):
+            out, state = ctrl.step(params, state, q, qd)
+            q, qd = np.asarray(out.q_des), np.asarray(out.qd_des)
+            sizes.append(ctrl.step._cache_size())
+        assert bool(out.ok), support
+        for name, value in out._asdict().items():
+            assert np.all(np.isfinite(np.asarray(value))), (support, name)
+        assert np.all(np.abs(np.asarray(out.tau_star)) <= robot.tau_limits[:, 1] + 1e-4)
+        assert sizes[-1] == sizes[0], support
+
+
 def _step(robot, q, tau):
     """One rollout step as a task's cost sees it, at rest at q under the torques tau."""
     with jax.enable_x64(False):

@@ -1,7 +1,9 @@
 """Every registered robot family x model x named task: init, 20 ticks, finite, shapes.
 
 The controllers are the cached ones the other tests use (``robots.build``), so this adds no
-compilation; the ticks feed the controller's own one-step prediction back as the state.
+compilation; the ticks feed the controller's own one-step prediction back as the state. A
+family without named tasks (the biped's episodes are phases over contact sets) has its
+controllers smoke-tested in its own tests (``tests/test_biped.py``).
 """
 
 import jax
@@ -15,7 +17,7 @@ CASES = [
     (fam_name, model, task)
     for fam_name, fam in robots.FAMILIES.items()
     for model in fam.MODELS
-    for task in fam.SCENARIOS
+    for task in getattr(fam, "SCENARIOS", ())
 ]
 
 
