@@ -5,13 +5,17 @@ loop changes only the controller between ticks. The cost of a rollout step is th
 planar-leg family's (:func:`mppi_jax.robots.planar_leg.tasks.leg_cost`: the base goal and
 its goal-seeking velocity, the pitch, the CoM's acceleration, the ZMP and the capture point
 inside the support region, which on both feet is the span of both soles), with the contact
-terms taken per foot and two kinds of terms of the biped's own:
+terms taken per foot (each foot's normal force above ``fz_min``, and its friction in force
+form, ``|fx| - mu fz``, finite as its load goes to zero) and terms of the biped's own:
 
+- both feet down, ``foot_cop``: each foot's own centre of pressure inside its own sole (the
+  ZMP inside the span of both soles is not enough: a foot whose share of the load has its
+  centre of pressure past its toe tips over, whatever the sum does);
 - both feet down, ``unload``: a foot's normal and tangential force, as a fraction of the
   weight, scaled by that foot's ``unload`` parameter (0 off, 1 on); linear, so that its
-  pull stays as the load comes near zero. Its normal-force floor
-  ``fz_min`` is scaled by ``1 - unload`` as well: a foot being unloaded may carry nothing.
-  This is the weight shift before a foot is lifted.
+  pull stays as the load comes near zero. Its normal-force floor ``fz_min`` is scaled by
+  ``1 - unload`` as well: a foot being unloaded may carry nothing. This is the weight
+  shift before a foot is lifted;
 - one foot down, the lifted foot (its contact site) asked to a world target ``swing``
   ``(x, z)``: its position error, its velocity from a goal-seeking velocity (the base's
   gain and speed cap), and its pitch from the standing foot's (flat over flat ground).
