@@ -4,8 +4,9 @@ An episode is a list of :class:`Phase`: which feet are down (the controller of t
 set runs), the base goal, which foot is unloaded or where the lifted foot goes, and when the
 phase ends (after its time, once the foot to lift carries almost nothing, or once the
 lowered foot touches down). The controllers share one state layout, so the state goes on
-from one to the next; at a switch the MPPI mean, whose corrections were about the other
-contact set's holding torque, starts again from zero and the disturbance observer skips
+from one to the next; at every phase change the MPPI mean (after a switch its corrections
+were about the other contact set's holding torque) starts again from zero and the
+disturbance observer skips
 the tick whose prediction came from the other model.
 
 What the plant measures per foot each tick (its contact forces with the floor, where its
@@ -29,6 +30,7 @@ from mppi_jax.plant import eq4, make_plant_params, to_ctrl
 from mppi_jax.robots.planar_biped.biped import BOTH, Biped
 from mppi_jax.robots.planar_biped.defaults import make_controller
 from mppi_jax.robots.planar_biped.tasks import biped_task
+from mppi_jax.robots.planar_leg import defaults as leg_defaults
 from mppi_jax.robots.planar_leg.base import base_xz, planar_base
 from mppi_jax.sim.log import num_substeps, num_ticks
 
@@ -165,7 +167,7 @@ def _stance_x(biped: Biped, foot: str) -> float:
     d = mujoco.MjData(m)
     d.qpos[:] = r.q0
     mujoco.mj_forward(m, d)
-    com = np.sum(m.body_mass[:, None] * d.xipos, axis=0) / np.sum(m.body_mass)
+    com = leg_defaults.pendulum(r)[1]
     sid = r.contact_sites[0]
     R = d.site_xmat[sid].reshape(3, 3)
     mid = d.site_xpos[sid] + R[:, 0] * 0.5 * (r.sole[0] + r.sole[1])
@@ -330,7 +332,7 @@ def run_biped(
         if state is None:
             state = ctrl.init(params, q.astype(cdt), key)
             jax.block_until_ready(ctrl.step(params, state, q.astype(cdt), np.zeros(m.nv, cdt)))
-        else:  # a new contact set: the mean starts again, the stale prediction is skipped
+        else:  # a new phase: the mean starts again, the (maybe stale) prediction is skipped
             state = state._replace(
                 mppi=state.mppi._replace(mean=0.0 * state.mppi.mean),
                 predicted=0.0 * state.predicted,
