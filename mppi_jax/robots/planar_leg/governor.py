@@ -81,6 +81,13 @@ DAMPING = 1.0e-4
 MAX_STEP = 0.2
 #: Step lengths tried along each Gauss-Newton direction.
 ALPHAS = np.asarray([1.0, 0.5, 0.25, 0.125, 0.0625])
+#: The multi-start grid has STARTS x STARTS (hip, knee) pairs (see :func:`make_governor`).
+STARTS = 4
+#: The reference moves to another start's optimum only where that one's merit is lower by
+#: this fraction (and by SWITCH_ABS): two optima about as good do not alternate.
+SWITCH_REL = 1.0e-2
+#: ... and by this much [m^2] (a millimetre squared: at a goal inside the set both are ~0).
+SWITCH_ABS = 1.0e-6
 
 
 class Projector(NamedTuple):
@@ -88,10 +95,13 @@ class Projector(NamedTuple):
 
     Attributes:
       angles0: ``angles0(q) -> (2,)``: the (hip, knee) of a pose, the warm start.
-      project: ``project(goal, q, angles, com_margin, joint_margin, iters) -> (p, angles)``:
-        the projected goal world ``(x, z)`` and the angles that hold it, after ``iters``
-        (static) Gauss-Newton iterations from ``angles``, with the foot planted where it is
-        at ``q``.
+      project: ``project(goal, q, angles, com_margin, joint_margin, iters) -> (p, angles,
+        merit)``: the projected goal world ``(x, z)``, the angles that hold it and the
+        penalty merit there (squared distance to the goal plus the weighted squared
+        violations; ``inf`` if not finite), after ``iters`` (static) Gauss-Newton iterations
+        from ``angles``, with the foot planted where it is at ``q``. ``angles`` ``(2,)``, or
+        ``(K, 2)`` for ``K`` starts at once (then every output has a leading ``K``).
+      starts: ``(K, 2)``: the multi-start grid of (hip, knee), inside the joint ranges.
       pose: ``pose(angles, foot_xz) -> (p, com_x, ankle)``: base position, CoM x and ankle
         angle of the flat-footed pose with the foot site at ``foot_xz``.
     """
@@ -99,6 +109,7 @@ class Projector(NamedTuple):
     angles0: object
     project: object
     pose: object
+    starts: np.ndarray
 
 
 def make_projector(robot, base: PlanarBase) -> Projector:
@@ -208,16 +219,31 @@ def make_projector(robot, base: PlanarBase) -> Projector:
             best = jnp.argmin(f)
             return jnp.where(f[best] < merit(th), trials[best], th)
 
-        th = jnp.clip(jnp.asarray(angles, dtype), lo, hi)
-        # Unrolled: ``iters`` is small and static, and the unrolled iterations fuse into fewer
-        # kernels (no loop to launch per iteration on a GPU).
-        th = jax.lax.fori_loop(0, iters, gn, th, unroll=True)
-        ok = jnp.all(jnp.isfinite(th))
-        th = jnp.where(ok, th, jnp.clip(angles0(q), lo, hi))
-        p, _, _ = pose(th, foot_xz)
-        return p, th
+        def one(th):
+            th = jnp.clip(th, lo, hi)
+            # Unrolled: ``iters`` is small and static, and the unrolled iterations fuse into
+            # fewer kernels (no loop to launch per iteration on a GPU).
+            th = jax.lax.fori_loop(0, iters, gn, th, unroll=True)
+            ok = jnp.all(jnp.isfinite(th))
+            th = jnp.where(ok, th, jnp.clip(angles0(q), lo, hi))
+            f = merit(th)
+            return th, jnp.where(jnp.isfinite(f), f, jnp.inf)
 
-    return Projector(angles0=angles0, project=project, pose=pose)
+        angles = jnp.asarray(angles, dtype)
+        if angles.ndim == 1:
+            th, f = one(angles)
+        else:
+            th, f = jax.vmap(one)(angles)
+        p = pose(th, foot_xz)[0] if angles.ndim == 1 else jax.vmap(pose, (0, None))(th, foot_xz)[0]
+        return p, th, f
+
+    # The multi-start grid: STARTS x STARTS (hip, knee) pairs at the centres of equal cells of
+    # the two ranges (never on a stop).
+    u = (np.arange(STARTS) + 0.5) / STARTS
+    hip = q_lo[0] + u * (q_hi[0] - q_lo[0])
+    knee = q_lo[1] + u * (q_hi[1] - q_lo[1])
+    starts = np.stack(np.meshgrid(hip, knee, indexing="ij"), -1).reshape(-1, 2).astype(dtype)
+    return Projector(angles0=angles0, project=project, pose=pose, starts=starts)
 
 
 class GovernorParams(NamedTuple):
@@ -241,11 +267,15 @@ class GovernorState(NamedTuple):
     """The governor's own state, carried between ticks.
 
     Attributes:
-      angles: the (hip, knee) of the last tick's projection ``(2,)``, its warm start.
+      angles: ``(1 + K, 2)`` (hip, knee): row 0 the projection the reference follows (its
+        warm start), rows 1.. the ``K`` multi-start tracks, each carried on from its last
+        tick.
+      goal: the goal the tracks were started for; a new goal restarts them on the grid.
       point: the moving reference, world ``(x, z)`` [m].
     """
 
     angles: jax.Array
+    goal: jax.Array
     point: jax.Array
 
 
@@ -279,14 +309,29 @@ def make_governor(robot, base: PlanarBase, iters: int = 2) -> Governor:
 
     def init(q) -> GovernorState:
         q = jnp.asarray(q)
-        return GovernorState(angles=proj.angles0(q), point=base_xz(base, q))
+        a0 = proj.angles0(q).astype(q.dtype)
+        angles = jnp.concatenate([a0[None], jnp.asarray(proj.starts, q.dtype)])
+        nan = jnp.full((2,), jnp.nan, q.dtype)  # no goal yet: the first one restarts them
+        return GovernorState(angles=angles, goal=nan, point=base_xz(base, q))
 
     def update(params: GovernorParams, state: GovernorState, goal, q, dt: float, joint_margin):
-        target, angles = proj.project(goal, q, state.angles, params.com_margin, joint_margin, iters)
+        goal = jnp.asarray(goal, q.dtype)
+        new = jnp.any(goal != state.goal)
+        starts = jnp.asarray(proj.starts, q.dtype)
+        angles = jnp.concatenate([state.angles[:1], jnp.where(new, starts, state.angles[1:])])
+        target, angles, f = proj.project(
+            goal, q, angles, params.com_margin, joint_margin, iters
+        )
+        # The reference's projection moves to the best track only where that is clearly
+        # better: a local optimum of the curved edge is left, two equal ones do not alternate.
+        best = 1 + jnp.argmin(f[1:])
+        switch = f[best] < f[0] * (1.0 - SWITCH_REL) - SWITCH_ABS
+        angles = angles.at[0].set(jnp.where(switch, angles[best], angles[0]))
+        target = jnp.where(switch, target[best], target[0])
         ref = state.point
         delta = target.astype(q.dtype) - ref
         n = jnp.sqrt(jnp.sum(jnp.square(delta)))
         ref = ref + delta * jnp.minimum(1.0, params.ref_speed * dt / jnp.maximum(n, 1e-12))
-        return ref, GovernorState(angles=angles, point=ref)
+        return ref, GovernorState(angles=angles, goal=goal, point=ref)
 
     return Governor(init=init, update=update, projector=proj)

@@ -64,7 +64,9 @@ def _pose(robot: Robot, base: PlanarBase, d, hip_knee, foot0, flat, pitch=None):
     return q
 
 
-def static_feasible(robot: Robot, q: np.ndarray, mu: float = 1.0, margin: float = 0.0) -> bool:
+def static_feasible(
+    robot: Robot, q: np.ndarray, mu: float = 1.0, margin: float = 0.0, joint_margin: float = 0.0
+) -> bool:
     """Whether torques within limits hold pose ``q`` still on a flat, planted foot.
 
     Args:
@@ -72,14 +74,15 @@ def static_feasible(robot: Robot, q: np.ndarray, mu: float = 1.0, margin: float 
       q: the pose ``(nq,)``.
       mu: friction coefficient the foot may use.
       margin: the support region is the sole shrunk by this much at the heel and the toe [m].
+      joint_margin: every limited joint at least this far inside its range [rad].
 
     Returns:
       True if a holding torque exists with fz > 0, the ZMP inside the (shrunk) sole and
       ``|fx| <= mu fz``.
     """
     m = robot.mj_model
-    lo_q = np.where(m.jnt_limited, m.jnt_range[:, 0], -np.inf)
-    hi_q = np.where(m.jnt_limited, m.jnt_range[:, 1], np.inf)
+    lo_q = np.where(m.jnt_limited, m.jnt_range[:, 0] + joint_margin, -np.inf)
+    hi_q = np.where(m.jnt_limited, m.jnt_range[:, 1] - joint_margin, np.inf)
     if np.any(q < lo_q[m.dof_jntid]) or np.any(q > hi_q[m.dof_jntid]):
         return False
     d = mujoco.MjData(m)
@@ -155,10 +158,11 @@ def closest_reachable(
     *,
     mu: float = 1.0,
     margin: float = 0.0,
+    joint_margin: float = 0.0,
     coarse: float = 0.02,
     fine: float = 0.002,
     tol: float = 0.01,
-    max_refine: int = 12,
+    max_refine: int = 24,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Closest feasible base position (world ``(x, z)``) to ``goal``, and its pose.
 
@@ -170,6 +174,8 @@ def closest_reachable(
       mu: friction coefficient the foot may use.
       margin: safety margin of the support region (see :func:`static_feasible`) [m]; Task 2
         uses :data:`SUPPORT_MARGIN`, the one the controller keeps.
+      joint_margin: every limited joint at least this far inside its range [rad]; Task 2
+        uses the goal task's ``limit_margin``, the one the controller's cost keeps.
       coarse: grid step of the first search over hip and knee angles [rad].
       fine: grid step of the refinement around each coarse candidate [rad].
       tol: every feasible coarse pose within this distance [m] of the nearest feasible one
@@ -195,7 +201,9 @@ def closest_reachable(
     if goal.shape != (2,) or not np.all(np.isfinite(goal)):
         raise ValueError(f"goal={goal.tolist()} must be a finite base position (x, z) [m].")
     act = list(leg_joints(robot))
-    rng = [m.jnt_range[m.dof_jntid[i]] for i in act[:2]]
+    rng = [m.jnt_range[m.dof_jntid[i]] + [joint_margin, -joint_margin] for i in act[:2]]
+    if any(r[0] > r[1] for r in rng):
+        raise ValueError(f"joint_margin={joint_margin} leaves no range of the hip or knee.")
     # Distances are ranked by how much farther than the stance base a pose is from the goal:
     # |p - g| - |c - g| = (|p - c|^2 - 2 (p - c).(g - c)) / (|p - g| + |c - g|), which keeps
     # its digits for a goal however far away (|p - g| itself rounds to the goal's magnitude:
@@ -218,7 +226,7 @@ def closest_reachable(
         for i in np.argsort(dists, kind="stable"):
             if found and dists[i] > found[0][0] + tol:
                 break
-            if static_feasible(robot, poses[i][2], mu, margin):
+            if static_feasible(robot, poses[i][2], mu, margin, joint_margin):
                 found.append((dists[i], poses[i]))
                 if len(found) >= max_refine:
                     break

@@ -256,14 +256,24 @@ def leg_cost(robot: Robot, base: PlanarBase, *, zmp: str = "smooth", feedforward
 @functools.lru_cache(maxsize=256)
 def _closest(robot: Robot, base: PlanarBase, goal: tuple[float, float]) -> np.ndarray:
     return np.asarray(
-        closest_reachable(robot, base, np.asarray(goal), margin=SUPPORT_MARGIN)[0], float
+        closest_reachable(
+            robot,
+            base,
+            np.asarray(goal),
+            margin=SUPPORT_MARGIN,
+            joint_margin=defaults.SETTINGS["limit_margin"],
+        )[0],
+        float,
     )
 
 
 def closest_point(robot: Robot, goal) -> np.ndarray:
     """The closest base position to ``goal`` the leg can hold with its foot in place.
 
-    With the family's :data:`SUPPORT_MARGIN`; cached per goal (host, MuJoCo C quantities).
+    With the margins the family's controller keeps: the ZMP :data:`SUPPORT_MARGIN` inside the
+    sole, the joints the goal task's default ``limit_margin`` inside their ranges (a pose
+    with a joint on its stop, the ankle say, is one the cost steers away from); cached per
+    goal (host, MuJoCo C quantities).
     """
     g = tuple(float(v) for v in np.asarray(goal, float))
     return _closest(robot, planar_base(robot), g)
