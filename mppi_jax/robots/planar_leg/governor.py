@@ -31,6 +31,17 @@ warm-started from the previous tick's angles (:class:`GovernorState`, the goal t
 state), so a few iterations per tick suffice and a new goal is followed within a few ticks
 without any recompilation (the goal is traced). Jittable and vmappable (the sweeps vmap it
 over episodes).
+
+Multi-start: the holdable set's edge is curved in the base position, and a descent from the
+current pose can stop on a part of it that is not the closest to the goal (the free-pitch
+leg's goal 40 cm behind stopped 38 mm from the closest holdable point, the rail leg's 40 cm
+forward-down 172 mm from it). So beside the reference's own track the state carries
+``STARTS x STARTS`` more, started on a grid of the hip and knee ranges when the goal
+changes and each carried on by the same iterations every tick (a vmap; the shapes never
+change). The reference takes a track's optimum where its merit is lower than its own by
+``SWITCH_REL`` (and ``SWITCH_ABS``), and from there goes on warm-started as before, so two
+optima about as good never alternate. On the catalogue's ring goals the projection is then
+within 4.3 mm of :mod:`~mppi_jax.robots.planar_leg.reach`'s closest point on both legs.
 """
 
 from __future__ import annotations
