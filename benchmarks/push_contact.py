@@ -10,6 +10,11 @@ contact: ``fz > 0``, ``|fx| <= mu fz`` (the plant's friction) and the CoP on the
 Usage: ``python benchmarks/push_contact.py [--models M ...] [--mu 1.0]``. Prints, per model
 and direction, the contact force's change per newton of push at fixed torques and the
 largest push force (``inf``: unbounded), beside the ankle-strategy bound's 20 ms force.
+
+``--trace FRACTION [...]`` also runs the stress catalogue's "push hold fwd" case on the
+MuJoCo C plant (the defaults, ``--seed``) at those fractions of the ankle bound and prints
+what the foot did: the largest ``|fx| / fz``, the foot site's largest x motion (what the
+catalogue's slip criterion reads) and the sole's largest lift (heel or toe off the floor).
 """
 
 from __future__ import annotations
@@ -21,6 +26,7 @@ import numpy as np
 from scipy.optimize import linprog
 
 from mppi_jax import robots, stress
+from mppi_jax.robots import planar_leg
 
 
 def contact_map(robot, q):
@@ -66,11 +72,43 @@ def largest_push(robot, q, sign: float, mu: float) -> float:
     return float(res.x[-1])
 
 
+def trace(model: str, fractions, seed: int = 0) -> None:
+    """The catalogue's forward push during a hold at ``fractions`` of the ankle bound."""
+    import jax
+
+    from mppi_jax.sim import disturb
+    from mppi_jax.sim.mujoco_plant import run_mujoco
+
+    setup = stress.make_setup(model)
+    pc = next(p for p in stress.catalogue(quick=True)[1] if p.name == "push hold fwd")
+    bound = stress.ankle_bound(setup.robot, stress._push_q(setup, pc, seed))[0]
+    dt = float(setup.controller.config.dt)
+    print("| model | push / bound | impulse [N s] | max abs(fx)/fz | max site motion [mm] | "
+          "max sole lift [mm] | site at the end [mm] |")
+    print("|---|---:|---:|---:|---:|---:|---:|")
+    for frac in fractions:
+        push = disturb.Push(pc.time, (frac * bound, 0.0), pc.duration)
+        log = run_mujoco(
+            setup.controller,
+            setup.params(pc.goal),
+            duration=pc.time + pc.recover,
+            key=jax.random.key(seed),
+            on_tick=disturb.push_on_tick(setup.robot, (push,), dt),
+        )
+        after = log.t >= pc.time
+        ratio = np.abs(log.tangential_force[after]) / np.maximum(log.normal_force[after], 1e-9)
+        print(f"| {model} | {frac:.2f} | {frac * bound:.2f} | {ratio.max():.2f} | "
+              f"{1e3 * np.abs(log.foot_slip).max():.2f} | {1e3 * np.nanmax(log.foot_lift):.1f} | "
+              f"{1e3 * log.foot_slip[-1]:.2f} |")
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--models", nargs="+", default=["planar_leg_free", "planar_leg"])
     ap.add_argument("--mu", type=float, default=1.0, help="the plant's friction (shipped legs)")
     ap.add_argument("--duration", type=float, default=0.02, help="the push's length [s]")
+    ap.add_argument("--trace", nargs="*", type=float, default=(), help="push fractions to run")
+    ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args(argv)
     print("| model | push | dfx/dF, dfz/dF at fixed torques | largest force [N] | "
           "ankle bound [N s] | its force over the push [N] |")
@@ -84,6 +122,11 @@ def main(argv=None):
             f = largest_push(robot, q, sign, args.mu)
             print(f"| {name} | {label} | {sign * G_f[0]:.3f}, {sign * G_f[1]:.3f} | {f:.1f} | "
                   f"{bounds[k]:.2f} | {bounds[k] / args.duration:.0f} |")
+    for name in args.models if args.trace else ():
+        if not planar_leg.planar_base(robots.load(name)).free_pitch:
+            continue  # the rail carries the pitch: the ankle bound does not limit it
+        print()
+        trace(name, args.trace, args.seed)
 
 
 if __name__ == "__main__":
