@@ -83,8 +83,10 @@ def trace(model: str, fractions, seed: int = 0) -> None:
     pc = next(p for p in stress.catalogue(quick=True)[1] if p.name == "push hold fwd")
     bound = stress.ankle_bound(setup.robot, stress._push_q(setup, pc, seed))[0]
     dt = float(setup.controller.config.dt)
-    print("| model | push / bound | impulse [N s] | max abs(fx)/fz | max site motion [mm] | "
-          "max sole lift [mm] | site at the end [mm] |")
+    print(
+        "| model | push / bound | impulse [N s] | max abs(fx)/fz | max site motion [mm] | "
+        "max sole lift [mm] | site at the end [mm] |"
+    )
     print("|---|---:|---:|---:|---:|---:|---:|")
     for frac in fractions:
         push = disturb.Push(pc.time, (frac * bound, 0.0), pc.duration)
@@ -97,9 +99,11 @@ def trace(model: str, fractions, seed: int = 0) -> None:
         )
         after = log.t >= pc.time
         ratio = np.abs(log.tangential_force[after]) / np.maximum(log.normal_force[after], 1e-9)
-        print(f"| {model} | {frac:.2f} | {frac * bound:.2f} | {ratio.max():.2f} | "
-              f"{1e3 * np.abs(log.foot_slip).max():.2f} | {1e3 * np.nanmax(log.foot_lift):.1f} | "
-              f"{1e3 * log.foot_slip[-1]:.2f} |")
+        print(
+            f"| {model} | {frac:.2f} | {frac * bound:.2f} | {ratio.max():.2f} | "
+            f"{1e3 * np.abs(log.foot_slip).max():.2f} | {1e3 * np.nanmax(log.foot_lift):.1f} | "
+            f"{1e3 * log.foot_slip[-1]:.2f} |"
+        )
 
 
 def main(argv=None):
@@ -110,8 +114,10 @@ def main(argv=None):
     ap.add_argument("--trace", nargs="*", type=float, default=(), help="push fractions to run")
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args(argv)
-    print("| model | push | dfx/dF, dfz/dF at fixed torques | largest force [N] | "
-          "ankle bound [N s] | its force over the push [N] |")
+    print(
+        "| model | push | dfx/dF, dfz/dF at fixed torques | largest force [N] | "
+        "ankle bound [N s] | its force over the push [N] |"
+    )
     print("|---|---|---|---:|---:|---:|")
     for name in args.models:
         robot = robots.load(name)
@@ -120,8 +126,10 @@ def main(argv=None):
         bounds = stress.ankle_bound(robot, q)
         for k, (label, sign) in enumerate((("forward", 1.0), ("backward", -1.0))):
             f = largest_push(robot, q, sign, args.mu)
-            print(f"| {name} | {label} | {sign * G_f[0]:.3f}, {sign * G_f[1]:.3f} | {f:.1f} | "
-                  f"{bounds[k]:.2f} | {bounds[k] / args.duration:.0f} |")
+            print(
+                f"| {name} | {label} | {sign * G_f[0]:.3f}, {sign * G_f[1]:.3f} | {f:.1f} | "
+                f"{bounds[k]:.2f} | {bounds[k] / args.duration:.0f} |"
+            )
     for name in args.models if args.trace else ():
         if not planar_leg.planar_base(robots.load(name)).free_pitch:
             continue  # the rail carries the pitch: the ankle bound does not limit it

@@ -330,9 +330,7 @@ def make_governor(robot, base: PlanarBase, iters: int = 2) -> Governor:
         new = jnp.any(goal != state.goal)
         starts = jnp.asarray(proj.starts, q.dtype)
         angles = jnp.concatenate([state.angles[:1], jnp.where(new, starts, state.angles[1:])])
-        target, angles, f = proj.project(
-            goal, q, angles, params.com_margin, joint_margin, iters
-        )
+        target, angles, f = proj.project(goal, q, angles, params.com_margin, joint_margin, iters)
         # The reference's projection moves to the best track only where that is clearly
         # better: a local optimum of the curved edge is left, two equal ones do not alternate.
         best = 1 + jnp.argmin(f[1:])
