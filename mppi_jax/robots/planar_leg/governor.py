@@ -101,6 +101,22 @@ SWITCH_REL = 1.0e-2
 SWITCH_ABS = 1.0e-6
 
 
+def _least(values, f):
+    """The entry (of each array in ``values``, along axis 0) with the least ``f``, and that f.
+
+    The first of equal ones. Written as a chain of selects at static indices, not an argmin
+    and a gather: a gather at a traced index, batched over tracks, is what the fused GPU
+    tick cannot take (and the chain is as cheap for a handful of entries).
+    """
+    leaves, tree = jax.tree_util.tree_flatten(values)
+    best, fb = [x[0] for x in leaves], f[0]
+    for i in range(1, f.shape[0]):
+        take = f[i] < fb
+        best = [jnp.where(take, x[i], b) for x, b in zip(leaves, best)]
+        fb = jnp.where(take, f[i], fb)
+    return jax.tree_util.tree_unflatten(tree, best), fb
+
+
 class Projector(NamedTuple):
     """The governor bound to a robot.
 
@@ -227,8 +243,8 @@ def make_projector(robot, base: PlanarBase) -> Projector:
             # penalty makes a full step from a feasible point overshoot into the violation.
             trials = jnp.clip(th[None] - ALPHAS[:, None] * step[None], lo, hi)
             f = jax.vmap(merit)(trials)
-            best = jnp.argmin(f)
-            return jnp.where(f[best] < merit(th), trials[best], th)
+            best, fb = _least(trials, f)
+            return jnp.where(fb < merit(th), best, th)
 
         def one(th):
             th = jnp.clip(th, lo, hi)
@@ -333,10 +349,11 @@ def make_governor(robot, base: PlanarBase, iters: int = 2) -> Governor:
         target, angles, f = proj.project(goal, q, angles, params.com_margin, joint_margin, iters)
         # The reference's projection moves to the best track only where that is clearly
         # better: a local optimum of the curved edge is left, two equal ones do not alternate.
-        best = 1 + jnp.argmin(f[1:])
-        switch = f[best] < f[0] * (1.0 - SWITCH_REL) - SWITCH_ABS
-        angles = angles.at[0].set(jnp.where(switch, angles[best], angles[0]))
-        target = jnp.where(switch, target[best], target[0])
+        (best_a, best_p), fb = _least((angles[1:], target[1:]), f[1:])
+        switch = fb < f[0] * (1.0 - SWITCH_REL) - SWITCH_ABS
+        first = jnp.where(switch, best_a, angles[0])
+        angles = jnp.concatenate([first[None], angles[1:]])
+        target = jnp.where(switch, best_p, target[0])
         ref = state.point
         delta = target.astype(q.dtype) - ref
         n = jnp.sqrt(jnp.sum(jnp.square(delta)))
