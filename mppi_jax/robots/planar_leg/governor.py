@@ -254,15 +254,10 @@ def make_projector(robot, base: PlanarBase) -> Projector:
             ok = jnp.all(jnp.isfinite(th))
             th = jnp.where(ok, th, jnp.clip(angles0(q), lo, hi))
             f = merit(th)
-            return th, jnp.where(jnp.isfinite(f), f, jnp.inf)
+            return pose(th, foot_xz)[0], th, jnp.where(jnp.isfinite(f), f, jnp.inf)
 
         angles = jnp.asarray(angles, dtype)
-        if angles.ndim == 1:
-            th, f = one(angles)
-        else:
-            th, f = jax.vmap(one)(angles)
-        p = pose(th, foot_xz)[0] if angles.ndim == 1 else jax.vmap(pose, (0, None))(th, foot_xz)[0]
-        return p, th, f
+        return one(angles) if angles.ndim == 1 else jax.vmap(one)(angles)
 
     # The multi-start grid: STARTS x STARTS (hip, knee) pairs at the centres of equal cells of
     # the two ranges (never on a stop).
