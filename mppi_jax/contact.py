@@ -35,6 +35,7 @@ __all__ = [
     "ContactQuantities",
     "SupportRegion",
     "contact_quantities",
+    "feet_polygon_distance",
     "support_distance",
     "support_interval",
     "support_interval_distance",
@@ -140,18 +141,70 @@ def support_interval_distance(robot: Robot, frames, x: jax.Array) -> jax.Array:
     return jnp.maximum(lo - x, x - hi)
 
 
+def feet_polygon_distance(robot: Robot, feet: jax.Array, p: jax.Array, contact_mask=None):
+    """Signed distance of ``p`` from the polygon of the point feet in contact [m] (traced).
+
+    The feet in contact, taken in ``robot.feet_order`` (counter-clockwise about their centre
+    at the keyframe), bound a convex polygon; as for :func:`support_distance` the result is
+    ``max_e(n_e . (p - a_e))`` over its edges: negative inside, positive outside. A foot
+    lifted (``contact_mask`` 0) drops out: its two edges give way to the one that joins its
+    neighbours in contact, so three feet bound a triangle, with no change of shape. With
+    two feet in contact the polygon is their segment (the distance is then the distance
+    from its line, >= 0); with one, the distance to that foot; with none, ``+inf``.
+
+    Args:
+      robot: a robot with point feet (``robot.point_feet``).
+      feet: ``(n_sites, 2)`` the feet's ground points ``(x, y)``, in the frame of ``p``.
+      p: the point ``(2,)``.
+      contact_mask: optional ``(n_sites,)`` 0/1 per foot, 1 in contact (default all).
+    """
+    order = robot.feet_order
+    n = len(order)
+    dtype = p.dtype
+    on = [jnp.ones((), bool) if contact_mask is None else contact_mask[i] > 0.5 for i in order]
+    pts = [feet[i] for i in order]
+    inf = jnp.asarray(jnp.inf, dtype)
+    best = -inf
+    for a in range(n):
+        for step in range(1, n):
+            b = (a + step) % n
+            # Edge a -> b when both touch and every foot between them (counter-clockwise) is up.
+            active = on[a] & on[b]
+            for c in range(1, step):
+                active = active & ~on[(a + c) % n]
+            e = pts[b] - pts[a]
+            length = jnp.sqrt(e[0] ** 2 + e[1] ** 2)
+            safe = jnp.where(length > 0, length, 1.0)
+            value = (e[1] * (p[0] - pts[a][0]) - e[0] * (p[1] - pts[a][1])) / safe
+            best = jnp.maximum(best, jnp.where(active & (length > 0), value, -inf))
+    count = sum(x.astype(dtype) for x in on)
+    nearest = inf
+    for a in range(n):
+        r = jnp.sqrt((p[0] - pts[a][0]) ** 2 + (p[1] - pts[a][1]) ** 2)
+        nearest = jnp.minimum(nearest, jnp.where(on[a], r, inf))
+    return jnp.where(count >= 2, best, nearest)
+
+
 def contact_quantities(
     robot: Robot,
     wrench: jax.Array,
     frames: tuple[tuple[jax.Array, jax.Array], ...],
+    contact_mask: jax.Array | None = None,
 ) -> ContactQuantities:
     """ZMP, support-region test, normal force and friction ratio of the contact wrench.
+
+    For point feet (``robot.point_feet``) everything is in world-aligned axes about the
+    first contact site (a point foot's site turns with its shank), and the support region
+    is the polygon of the feet in contact where they stand
+    (:func:`feet_polygon_distance`).
 
     Args:
       robot: the robot.
       wrench: ``(nc,)`` contact wrench from :func:`mppi_jax.dynamics.contact_dynamics`.
       frames: per contact site ``(position (3,), rotation (3, 3))`` in the world, as from
         :func:`mppi_jax.dynamics.contact_frame`.
+      contact_mask: optional ``(n_sites,)`` sites in contact (point feet: the lifted ones
+        leave the support polygon; their wrench is 0 already).
 
     Returns:
       :class:`ContactQuantities`.
@@ -167,17 +220,25 @@ def contact_quantities(
     for (p, _), ws in zip(frames, w):
         f = f + ws[:3]
         mom = mom + ws[3:] + jnp.cross(p - p0, ws[:3])
-    # 3x3 products written out (la.matmul): a batched dot this small is a kernel of its own
-    # on a GPU.
-    f_l, m_l = la.matmul(R0.T, f), la.matmul(R0.T, mom)
+    if robot.point_feet:
+        f_l, m_l = f, mom  # world-aligned axes at the first foot
+    else:
+        # 3x3 products written out (la.matmul): a batched dot this small is a kernel of its
+        # own on a GPU.
+        f_l, m_l = la.matmul(R0.T, f), la.matmul(R0.T, mom)
     fz = f_l[2]
     fz_safe = jnp.maximum(fz, FZ_MIN)
     zmp_local = jnp.stack([-m_l[1] / fz_safe, m_l[0] / fz_safe])
-    zmp = p0 + la.matmul(R0, jnp.concatenate([zmp_local, jnp.zeros(1, zmp_local.dtype)]))
-    if len(robot.soles) > 1:  # the span of the soles where they stand
-        dist = support_interval_distance(robot, frames, zmp_local[0])
+    if robot.point_feet:
+        zmp = p0 + jnp.concatenate([zmp_local, jnp.zeros(1, zmp_local.dtype)])
+        feet = jnp.stack([p[:2] - p0[:2] for p, _ in frames])
+        dist = feet_polygon_distance(robot, feet, zmp_local, contact_mask)
     else:
-        dist = support_distance(robot, zmp_local[0] if robot.support.dim == 1 else zmp_local)
+        zmp = p0 + la.matmul(R0, jnp.concatenate([zmp_local, jnp.zeros(1, zmp_local.dtype)]))
+        if len(robot.soles) > 1:  # the span of the soles where they stand
+            dist = support_interval_distance(robot, frames, zmp_local[0])
+        else:
+            dist = support_distance(robot, zmp_local[0] if robot.support.dim == 1 else zmp_local)
     return ContactQuantities(
         zmp_local=zmp_local,
         zmp=zmp,

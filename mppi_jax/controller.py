@@ -357,7 +357,7 @@ def make_controller(
         return jnp.stack(held), jnp.stack(side)
 
     def body_fn(ctx, with_stops: bool, terms_out: bool):
-        tparams, tau_ff, frames, held, side, force = ctx
+        tparams, tau_ff, frames, held, side, force, mask = ctx
         lo, hi = jnp.asarray(lim[:, 0], dtype), jnp.asarray(lim[:, 1], dtype)
         w = tparams.weights
 
@@ -365,9 +365,15 @@ def make_controller(
             u_k, k, ref_k = inp
             tau = jnp.clip(tau_ff + u_k, lo, hi)
             x1, out = dynamics.step(
-                robot, x, tau, step_dt, held=held if with_stops else None, force=force
+                robot,
+                x,
+                tau,
+                step_dt,
+                held=held if with_stops else None,
+                force=force,
+                contact_mask=mask,
             )
-            cq = contact_quantities(robot, out.wrench, frames)
+            cq = contact_quantities(robot, out.wrench, frames, mask)
             s = Step(k, x1, out, cq, u_k, tau, side if with_stops else None, frames)
             stage = task.stage_cost(tparams, ref_k, s)
             last = task.terminal_cost(tparams, ref_k, s, stage)
@@ -473,7 +479,8 @@ def make_controller(
         x0 = State(q, qd)
         force = observe(observer, ok, x0)
         ref, task_state = task.plan(task_params, task_state, x0, horizon)
-        tau_ff, _ = dynamics.static_torques(robot, q, force)
+        mask = None if task.contact_mask is None else task.contact_mask(task_params, task_state)
+        tau_ff, _ = dynamics.static_torques(robot, q, force, mask)
         frames = dynamics.contact_frame(robot, q)
         if config.joint_stops == "off":
             held, side = None, None
@@ -483,7 +490,7 @@ def make_controller(
             scale = jnp.ones((), q.dtype)
         else:
             scale = jnp.asarray(task.noise_scale(task_params, ref, x0), q.dtype)
-        return ok, x0, ref, task_state, tau_ff, frames, held, side, force, scale
+        return ok, x0, ref, task_state, tau_ff, frames, held, side, force, scale, mask
 
     def before(task_params, task_state, last_q, last_qd, observer, mean, q, qd):
         """:func:`prepare`, the bounds of the corrections, the warm start within them."""
@@ -494,7 +501,7 @@ def make_controller(
         # Re-express the warm-started corrections within the current limits.
         return parts, u_min, u_max, jnp.clip(mean, u_min, u_max)
 
-    def after(u0, mean, tau_ff, x0, held, frames, force):
+    def after(u0, mean, tau_ff, x0, held, frames, force, mask):
         """The command, its prediction and its checks, from MPPI's first correction."""
         # A non-finite command (a NaN parameter, a singular pose) is never returned silently:
         # the holding torque (or zero) goes out instead, the flag says so, and the mean
@@ -506,11 +513,11 @@ def make_controller(
         ff_ok = la.all_finite(tau_ff)
         tau_star = jnp.clip(jnp.where(ff_ok, tau_ff, 0.0) + u0, lim_d[:, 0], lim_d[:, 1])
         # The prediction behind q_des uses the same model as the rollouts.
-        x1, out = dynamics.step(robot, x0, tau_star, dt, held=held, force=force)
+        x1, out = dynamics.step(robot, x0, tau_star, dt, held=held, force=force, contact_mask=mask)
         pred_ok = la.all_finite(x1.q, x1.qd)
         q_des = jnp.where(pred_ok, x1.q, x0.q)
         qd_des = jnp.where(pred_ok, x1.qd, jnp.zeros_like(x0.qd))
-        cq = contact_quantities(robot, out.wrench, frames)
+        cq = contact_quantities(robot, out.wrench, frames, mask)
         checks = good & ff_ok & pred_ok
         return mean, tau_star, q_des, qd_des, checks, cq.zmp_local[0], cq.normal_force, pred_ok
 
@@ -536,7 +543,7 @@ def make_controller(
         parts, u_min, u_max, mean = before_k(
             params.task, state.task, state.last_q, state.last_qd, observer, state.mppi.mean, q, qd
         )
-        ok, x0, ref, task_state, tau_ff, frames, held, side, force, scale = parts
+        ok, x0, ref, task_state, tau_ff, frames, held, side, force, scale, mask = parts
         mp = mppi.MPPIParams(
             # The noise of a step held over rollout_dt: the same white torque noise averaged
             # over k = rollout_dt / dt control periods has 1 / sqrt(k) of its std; times the
@@ -547,10 +554,10 @@ def make_controller(
             u_min=u_min,
             u_max=u_max,
         )
-        ctx = (x0, ref, (params.task, tau_ff, frames, held, side, force))
+        ctx = (x0, ref, (params.task, tau_ff, frames, held, side, force, mask))
         u0, ms, info = rollout_step(mp, state.mppi._replace(mean=mean), ctx)
         mean, tau_star, q_des, qd_des, checks, pred_zmp, pred_fz, pred_ok = after_k(
-            u0, ms.mean, tau_ff, x0, held, frames, force
+            u0, ms.mean, tau_ff, x0, held, frames, force, mask
         )
         result = ControlOutput(
             tau_star=tau_star,
@@ -587,11 +594,11 @@ def make_controller(
         # The state's estimate as it stands: no prediction to compare with, so inspecting
         # moves no observer.
         still = (state.disturbance, state.qd_predicted, jnp.zeros_like(state.predicted))
-        _, x0, ref, _, tau_ff, frames, held, side, force, _ = prepare(
+        _, x0, ref, _, tau_ff, frames, held, side, force, _, mask = prepare(
             params.task, state.task, state.last_q, state.last_qd, still, q, qd
         )
         with_stops = config.joint_stops != "off"
-        ctx = (params.task, tau_ff, frames, held, side, force)
+        ctx = (params.task, tau_ff, frames, held, side, force, mask)
         x, terms, zmp, fz = scan(ctx, x0, ref, u, with_stops, True)
         position = jax.vmap(task.observe)(x.q)
         return Rollout(

@@ -23,7 +23,11 @@ from mujoco import mjx
 
 from mppi_jax.dynamics.options import resolve_options
 from mppi_jax.dynamics.planar import PlanarTree
-from mppi_jax.support import SupportRegion, support_region_from_interval
+from mppi_jax.support import (
+    SupportRegion,
+    support_region_from_interval,
+    support_region_from_points,
+)
 
 __all__ = ["Robot", "load_robot", "model_path", "MODELS", "actuation", "joint_chain"]
 
@@ -40,6 +44,7 @@ MODELS = {
     "planar_leg": "planar_leg.xml",
     "planar_leg_free": "planar_leg_free.xml",
     "planar_biped": "planar_biped.xml",
+    "quadruped": "quadruped.xml",
 }
 
 #: Names of the six rows of a site Jacobian / wrench: force x, y, z then moment x, y, z
@@ -114,6 +119,15 @@ class Robot:
         None (built once at load, not at every trace).
       source_xml: the MJCF of a model made ready by :func:`mppi_jax.prepare_model` (what the
         viewer builds its scene from), else None: the model is its file.
+      rotations: per free or ball joint ``(qpos address, dof address)`` of its unit
+        quaternion ``(w, x, y, z)`` and of its angular velocity (in the joint's child frame,
+        as MuJoCo has it); empty where every joint is a hinge or a slide (``nq == nv``).
+        :func:`mppi_jax.dynamics.integrate` moves these on the sphere.
+      feet_order: for point feet (``support_sites=None`` at load: each contact site a point
+        whose force has three rows), the contact sites' indices in counter-clockwise order
+        around their centre at the keyframe, seen from above: the order in which the feet
+        in contact bound the support polygon (:func:`mppi_jax.contact.feet_polygon_distance`).
+        Empty for feet with soles.
     """
 
     mj_model: mujoco.MjModel
@@ -143,11 +157,18 @@ class Robot:
     planar_tree: PlanarTree | None
     source_xml: str | None = None
     soles: tuple[tuple[float, float], ...] = ()
+    rotations: tuple[tuple[int, int], ...] = ()
+    feet_order: tuple[int, ...] = ()
 
     @property
     def nc(self) -> int:
         """Number of constrained contact directions (rows of ``Jc``)."""
         return sum(len(r) for r in self.contact_rows)
+
+    @property
+    def point_feet(self) -> bool:
+        """Whether the contacts are point feet whose support polygon the feet in contact span."""
+        return bool(self.feet_order)
 
     @property
     def dtype(self):
@@ -356,7 +377,7 @@ def load_robot(
     path: str | os.PathLike | mujoco.MjModel = "planar_leg",
     *,
     contact_sites: Sequence[str] = ("foot",),
-    support_sites: Sequence = ("heel", "toe"),
+    support_sites: Sequence | None = ("heel", "toe"),
     contact_rows: Sequence[Sequence[str]] | None = None,
     keyframe: str | int = "stance",
     terms: str = "auto",
@@ -376,7 +397,10 @@ def load_robot(
       support_sites: ``(heel, toe)`` site names bounding the sole along the first contact
         frame's x axis (the support region of the ZMP); with several contact sites, one
         such pair per contact site (e.g. ``(("heel_l", "toe_l"), ("heel_r", "toe_r"))``),
-        and the support region spans all the soles.
+        and the support region spans all the soles. ``None``: the contact sites are point
+        feet (three or more; each site a foot's centre, its rows forces only, by default
+        ``("fx", "fy", "fz")``), and the support region is the polygon of the feet in
+        contact on the ground.
       contact_rows: per contact site, which of ``("fx", "fy", "fz", "mx", "my", "mz")`` are
         constrained. By default the rows whose Jacobian is not identically zero (for a planar
         leg: fx, fz, my), found at several random configurations.
@@ -408,13 +432,7 @@ def load_robot(
         m = mujoco.MjModel.from_xml_path(str(path))
         name = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_MODEL, 0) or path.stem
 
-    for j in range(m.njnt):
-        if int(m.jnt_type[j]) in (int(mujoco.mjtJoint.mjJNT_FREE), int(mujoco.mjtJoint.mjJNT_BALL)):
-            raise ValueError(
-                f"joint {m.joint(j).name!r} is a free or ball joint: this version supports "
-                "hinge and slide joints only (nq == nv); build the floating base from slides "
-                "and hinges."
-            )
+    rotations = _rotations(m)
     B, actuated, actuated_qpos, lim, ctrl_per_torque = actuation(m)
     base = tuple(i for i in range(m.nv) if i not in actuated)
     if not base:
@@ -423,8 +441,20 @@ def load_robot(
     if not contact_sites:
         raise ValueError("contact_sites is empty: name at least one contact frame site.")
     sites = tuple(_site_id(m, s, "contact frame") for s in contact_sites)
-    pairs = _support_pairs(support_sites, len(sites))
-    ends = [tuple(_site_id(m, s, "support region") for s in pair) for pair in pairs]
+    point_feet = support_sites is None
+    if point_feet:
+        if contact_rows is None:
+            contact_rows = [("fx", "fy", "fz")] * len(sites)
+        if any(set(r) - {"fx", "fy", "fz"} or "fz" not in r for r in contact_rows):
+            raise ValueError(
+                f"support_sites=None makes the contacts point feet; their contact_rows "
+                f"{[tuple(r) for r in contact_rows]!r} must be forces only, with fz (a point "
+                "foot carries no moment): e.g. ('fx', 'fy', 'fz') for each."
+            )
+        pairs, ends = [], []
+    else:
+        pairs = _support_pairs(support_sites, len(sites))
+        ends = [tuple(_site_id(m, s, "support region") for s in pair) for pair in pairs]
 
     if isinstance(keyframe, str):
         k = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_KEY, keyframe)
@@ -442,6 +472,9 @@ def load_robot(
     mujoco.mj_forward(m, d)
     q0 = d.qpos.copy()
 
+    feet_order: tuple[int, ...] = ()
+    if point_feet:
+        feet_order, region, xs = _feet_polygon(m, d, sites, contact_sites)
     # Each sole along its own contact frame's x axis, and their span along the first's.
     soles, span = [], []
     R0 = d.site_xmat[sites[0]].reshape(3, 3)
@@ -453,7 +486,9 @@ def load_robot(
             raise ValueError(f"support sites {tuple(names)} coincide along the foot axis.")
         soles.append((xs[0], xs[1]))
         span += [float((R0.T @ (d.site_xpos[e] - d.site_xpos[sites[0]]))[0]) for e in pair]
-    xs = [min(span), max(span)]
+    if not point_feet:
+        xs = [min(span), max(span)]
+        region = support_region_from_interval(xs[0], xs[1])
 
     if contact_rows is None:
         rng = np.random.default_rng(0)
@@ -461,6 +496,8 @@ def load_robot(
         norms = np.zeros((len(sites), 6))
         for _ in range(5):
             dr.qpos[:] = q0 + rng.uniform(-0.5, 0.5, m.nq)
+            for adr, _ in rotations:  # a quaternion stays a unit quaternion
+                dr.qpos[adr : adr + 4] /= np.linalg.norm(dr.qpos[adr : adr + 4])
             mujoco.mj_kinematics(m, dr)
             mujoco.mj_comPos(m, dr)
             for i, s in enumerate(sites):
@@ -513,7 +550,7 @@ def load_robot(
         contact_rows=rows,
         contact_full_rank=full_rank,
         sole=(xs[0], xs[1]),
-        support=support_region_from_interval(xs[0], xs[1]),
+        support=region,
         q0=q0,
         has_passive=has_passive,
         terms=terms,
@@ -522,4 +559,43 @@ def load_robot(
         planar_tree=tree,
         source_xml=source_xml,
         soles=tuple(soles) if len(soles) == len(sites) else (),
+        rotations=rotations,
+        feet_order=feet_order,
     )
+
+
+def _rotations(m: mujoco.MjModel) -> tuple[tuple[int, int], ...]:
+    """``(qpos address, dof address)`` of each free or ball joint's quaternion and rotation."""
+    out = []
+    for j in range(m.njnt):
+        kind = int(m.jnt_type[j])
+        if kind == int(mujoco.mjtJoint.mjJNT_FREE):
+            out.append((int(m.jnt_qposadr[j]) + 3, int(m.jnt_dofadr[j]) + 3))
+        elif kind == int(mujoco.mjtJoint.mjJNT_BALL):
+            out.append((int(m.jnt_qposadr[j]), int(m.jnt_dofadr[j])))
+    return tuple(out)
+
+
+def _feet_polygon(m: mujoco.MjModel, d: mujoco.MjData, sites, names):
+    """Point feet at the keyframe: their counter-clockwise order, the polygon, its x span.
+
+    The polygon is in world-aligned axes about the first contact site (what
+    :func:`mppi_jax.contact.contact_quantities` uses for point feet).
+
+    Raises:
+      ValueError: for fewer than three feet, or feet whose ground points span no area.
+    """
+    if len(sites) < 3:
+        raise ValueError(
+            f"support_sites=None (point feet) needs at least three contact sites to bound a "
+            f"support polygon; got {list(names)}. Give a foot with a sole its (heel, toe) sites."
+        )
+    p = np.array([d.site_xpos[s][:2] for s in sites]) - d.site_xpos[sites[0]][:2]
+    centre = p.mean(axis=0)
+    angle = np.arctan2(p[:, 1] - centre[1], p[:, 0] - centre[0])
+    order = tuple(int(i) for i in np.argsort(angle, kind="stable"))
+    try:
+        region = support_region_from_points(p)
+    except ValueError as err:
+        raise ValueError(f"the point feet {list(names)} at the keyframe: {err}") from err
+    return order, region, [float(p[:, 0].min()), float(p[:, 0].max())]

@@ -179,6 +179,10 @@ class Task(NamedTuple):
       noise_scale: optional ``noise_scale(params, ref, x0) -> scalar`` in ``(0, 1]``, once per
         tick after ``plan`` (``ref`` its reference): a factor on the sampling noise of this
         tick, so that a task can explore less when little is left to do (None: always 1).
+      contact_mask: optional ``contact_mask(params, state) -> (n_sites,)``, once per tick
+        after ``plan`` (``state`` the task's new state): 1 for each contact site in contact
+        over this tick's horizon, 0 for one lifted (a traced value: a foot lifted or set
+        down compiles nothing). None: every site in contact.
     """
 
     name: str
@@ -190,6 +194,7 @@ class Task(NamedTuple):
     evaluate: Callable
     observe: Callable
     noise_scale: Callable | None = None
+    contact_mask: Callable | None = None
 
 
 class ControlOutput(NamedTuple):

@@ -46,6 +46,7 @@ import numpy as np
 
 from mppi_jax import linalg as la
 from mppi_jax.dynamics import mjx_terms, planar
+from mppi_jax.dynamics.manifold import integrate
 from mppi_jax.types import ContactDynamics, RigidBodyTerms, State
 
 if TYPE_CHECKING:  # For annotations only: mppi_jax.robot imports this package's planar and
@@ -133,8 +134,10 @@ def _solve_contact(
     held=None,
     held_rate=0.0,
     force=None,
+    contact_mask=None,
 ):
     M, h, Jc, Jcdot_qd = terms.M, terms.h, terms.Jc, terms.Jcdot_qd
+    rows = None if contact_mask is None else _row_mask(robot, contact_mask, M.dtype)
     unrolled = robot.linalg == "unrolled"
     # Unrolled, the products are written out too (la.matmul), so that no batched dot is left
     # in the solve (on a GPU each is a kernel launch of its own); the other path uses
@@ -170,6 +173,14 @@ def _solve_contact(
     b = b + Jcdot_qd
     if b_extra is not None:
         b = b + b_extra
+    if rows is not None:
+        # A site out of contact: its rows and columns of A become those of the identity and
+        # its rows of b zero, so its wrench is exactly 0 and the others solve the system
+        # without it (A stays positive definite: one factorisation, no shape changes).
+        nc = robot.nc
+        keep = jnp.concatenate([rows, jnp.ones(A.shape[0] - nc, M.dtype)])
+        A = A * keep[:, None] * keep[None, :] + jnp.diag(1.0 - keep)
+        b = b * keep
     if robot.contact_full_rank and held is None:
         lam = -(la.solve_spd(A, b) if unrolled else jsl.cho_solve(jsl.cho_factor(A, lower=True), b))
     elif robot.contact_full_rank and unrolled:
@@ -191,10 +202,35 @@ def _solve_contact(
     )
 
 
+def _row_mask(robot: Robot, contact_mask, dtype) -> jax.Array:
+    """The ``(nc,)`` 0/1 mask of contact rows from the ``(n_sites,)`` mask of contact sites."""
+    mask = jnp.asarray(contact_mask, dtype)
+    return jnp.concatenate(
+        [jnp.broadcast_to(mask[i], (len(r),)) for i, r in enumerate(robot.contact_rows)]
+    )
+
+
+def _check_mask(robot: Robot, contact_mask) -> None:
+    if contact_mask is None:
+        return
+    n = len(robot.contact_sites)
+    if jnp.shape(contact_mask) != (n,):
+        raise ValueError(
+            f"contact_mask has shape {jnp.shape(contact_mask)}; {robot.name} needs ({n},): one "
+            "0/1 entry per contact site (1 in contact)."
+        )
+    if not isinstance(contact_mask, jax.core.Tracer):
+        v = np.asarray(contact_mask, dtype=float)
+        if not np.all((v == 0.0) | (v == 1.0)):
+            raise ValueError(f"contact_mask={v.tolist()} must hold 0 (lifted) or 1 (in contact).")
+
+
 @jax.jit
-def _contact_dynamics(robot, q, qd, tau, contact_damping, held, held_rate, force):
+def _contact_dynamics(robot, q, qd, tau, contact_damping, held, held_rate, force, contact_mask):
     terms, frames = _backend(robot).terms_and_frames(robot, q, qd)
-    return _solve_contact(robot, terms, frames, qd, tau, contact_damping, held, held_rate, force)
+    return _solve_contact(
+        robot, terms, frames, qd, tau, contact_damping, held, held_rate, force, contact_mask
+    )
 
 
 def _check_force(robot: Robot, force) -> None:
@@ -214,6 +250,7 @@ def contact_dynamics(
     held: jax.Array | None = None,
     held_rate: float | jax.Array = 0.0,
     force: jax.Array | None = None,
+    contact_mask: jax.Array | None = None,
 ) -> ContactDynamics:
     """Contact-consistent forward dynamics (Eq 3): acceleration and contact wrench.
 
@@ -236,6 +273,10 @@ def contact_dynamics(
       force: optional generalised force ``(nv,)`` added to ``B tau - h`` (a disturbance the
         rigid model does not have, e.g. the estimate of the controller's disturbance
         observer); the contact condition still holds, so the ground takes its share.
+      contact_mask: optional ``(n_sites,)`` 0/1 per contact site, 1 where it is in contact
+        (traced: lifting a foot changes no shape and compiles nothing). A site at 0 is
+        free: its wrench is 0 and it moves as the dynamics takes it. ``None``: all in
+        contact.
 
     Returns:
       :class:`ContactDynamics` with ``qdd``, ``wrench`` and the finiteness flag ``ok``.
@@ -247,7 +288,10 @@ def contact_dynamics(
     if held is not None and jnp.shape(held) != (robot.nv,):
         raise ValueError(f"held has shape {jnp.shape(held)}; {robot.name} needs ({robot.nv},).")
     _check_force(robot, force)
-    return _contact_dynamics(robot, q, qd, tau, contact_damping, held, held_rate, force)
+    _check_mask(robot, contact_mask)
+    return _contact_dynamics(
+        robot, q, qd, tau, contact_damping, held, held_rate, force, contact_mask
+    )
 
 
 def step(
@@ -258,12 +302,15 @@ def step(
     contact_damping: float | jax.Array | None = None,
     held: jax.Array | None = None,
     force: jax.Array | None = None,
+    contact_mask: jax.Array | None = None,
 ) -> tuple[State, ContactDynamics]:
     """Integrates the contact-consistent dynamics over one step ``dt`` (semi-implicit Euler).
 
-    ``qd' = qd + dt qdd``, ``q' = q + dt qd'``. Semi-implicit (symplectic) Euler is MuJoCo's
-    own default scheme, costs one dynamics evaluation per step (the MPPI rollout is bound by
-    that evaluation), and keeps energy bounded where explicit Euler gains it.
+    ``qd' = qd + dt qdd``, ``q' = q + dt qd'`` (a quaternion moved on the unit sphere by its
+    angular velocity instead: :func:`mppi_jax.dynamics.manifold.integrate`). Semi-implicit
+    (symplectic) Euler is MuJoCo's own default scheme, costs one dynamics evaluation per
+    step (the MPPI rollout is bound by that evaluation), and keeps energy bounded where
+    explicit Euler gains it.
 
     Args:
       robot: the robot.
@@ -274,23 +321,29 @@ def step(
       held: optional ``(nv,)`` mask of dofs held still (see :func:`contact_dynamics`; here
         with ``held_rate = 1 / dt``).
       force: optional generalised force ``(nv,)`` (see :func:`contact_dynamics`).
+      contact_mask: optional ``(n_sites,)`` sites in contact (see :func:`contact_dynamics`).
 
     Returns:
       ``(next_state, dynamics)``: the state after ``dt`` and the :class:`ContactDynamics` at
       the current state (its wrench is the one that acted over the step).
     """
     rate = 0.0 if held is None else 1.0 / dt
-    out = contact_dynamics(robot, state.q, state.qd, tau, contact_damping, held, rate, force)
+    out = contact_dynamics(
+        robot, state.q, state.qd, tau, contact_damping, held, rate, force, contact_mask
+    )
     qd = state.qd + dt * out.qdd
-    q = state.q + dt * qd
+    q = integrate(robot, state.q, qd, dt)
     return State(q=q, qd=qd), out
 
 
 @jax.jit
-def _static_torques(robot: Robot, q, force):
+def _static_torques(robot: Robot, q, force, contact_mask):
     terms = _rigid_body_terms(robot, q, jnp.zeros(robot.nv, q.dtype))
     h = terms.h if force is None else terms.h - force
-    A = jnp.concatenate([jnp.asarray(robot.B, q.dtype), terms.Jc.T], axis=1)
+    Jt = terms.Jc.T
+    if contact_mask is not None:  # a lifted site's columns are zero: its wrench is 0
+        Jt = Jt * _row_mask(robot, contact_mask, q.dtype)[None, :]
+    A = jnp.concatenate([jnp.asarray(robot.B, q.dtype), Jt], axis=1)
     # Minimum-norm [tau; lam] with B tau + Jc^T lam = h (qdd = 0, qd = 0). A A^T is positive
     # definite where A has full row rank (every dof actuated or constrained, as in both
     # shipped legs); where it has not, neither solve below gives a finite answer.
@@ -302,7 +355,10 @@ def _static_torques(robot: Robot, q, force):
 
 
 def static_torques(
-    robot: Robot, q: jax.Array, force: jax.Array | None = None
+    robot: Robot,
+    q: jax.Array,
+    force: jax.Array | None = None,
+    contact_mask: jax.Array | None = None,
 ) -> tuple[jax.Array, jax.Array]:
     """Torques that hold the robot still in pose ``q`` with the stance contact.
 
@@ -315,6 +371,8 @@ def static_torques(
       q: positions ``(nq,)``.
       force: optional generalised force ``(nv,)`` acting besides gravity (see
         :func:`contact_dynamics`).
+      contact_mask: optional ``(n_sites,)`` sites in contact (see :func:`contact_dynamics`):
+        the lifted ones carry nothing.
 
     Returns:
       ``(tau, wrench)``.
@@ -324,7 +382,8 @@ def static_torques(
     """
     _check(robot, q=q)
     _check_force(robot, force)
-    return _static_torques(robot, q, force)
+    _check_mask(robot, contact_mask)
+    return _static_torques(robot, q, force, contact_mask)
 
 
 def com_and_frames(robot: Robot, q: jax.Array) -> tuple[jax.Array, tuple]:

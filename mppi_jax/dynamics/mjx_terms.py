@@ -9,7 +9,8 @@ the passive forces), ``Jc`` from its site Jacobians, and ``Jcdot qd`` exactly, b
 :func:`terms_and_frames` and :func:`com_and_frames` have the signatures of their closed-form
 counterparts in :mod:`mppi_jax.dynamics.planar`. Their ``robot`` is a
 :class:`mppi_jax.robot.Robot`, read by its attributes only: this module imports nothing from
-the rest of the package but :mod:`mppi_jax.types`, since :mod:`mppi_jax.robot` imports it.
+the rest of the package but :mod:`mppi_jax.types` and :mod:`mppi_jax.dynamics.manifold`, since
+:mod:`mppi_jax.robot` imports it.
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ import jax.numpy as jnp
 import numpy as np
 from mujoco import mjx
 
+from mppi_jax.dynamics.manifold import integrate
 from mppi_jax.types import RigidBodyTerms
 
 __all__ = [
@@ -104,8 +106,17 @@ def terms_and_data(robot, q: jax.Array, qd: jax.Array) -> tuple[RigidBodyTerms, 
             Jc = _site_rows(robot, m, d)
             return Jc @ qd, (d, Jc)
 
-        # The tangent of q -> Jc(q) qd along qd is Jcdot qd, exactly.
-        _, Jcdot_qd, (d, Jc) = jax.jvp(kin, (q,), (qd,), has_aux=True)
+        if robot.rotations:
+            # With quaternions q moves on its manifold: the tangent of
+            # t -> Jc(q(t)) qd at t = 0, q(t) = integrate(q, qd, t).
+            def along(t):
+                return kin(integrate(robot, q, qd, t))
+
+            zero = jnp.zeros((), q.dtype)
+            _, Jcdot_qd, (d, Jc) = jax.jvp(along, (zero,), (jnp.ones_like(zero),), has_aux=True)
+        else:
+            # The tangent of q -> Jc(q) qd along qd is Jcdot qd, exactly.
+            _, Jcdot_qd, (d, Jc) = jax.jvp(kin, (q,), (qd,), has_aux=True)
     else:
         d = position_data(robot, q)
         Jc = _site_rows(robot, m, d)

@@ -1,0 +1,348 @@
+"""The quadruped: a free-joint trunk on four point feet, checked against MuJoCo C.
+
+- M, h, Jc and Jcdot qd at random states (a random unit quaternion each) against MuJoCo's
+  own (mj_fullM, qfrc_bias, mj_jacSite, mj_jacDot), float64 to rounding;
+- the contact condition Jc qdd + Jcdot qd = 0 to rounding, with all feet down and with one
+  lifted (the traced contact mask), and the masked dynamics equal to that of a robot loaded
+  with the three feet alone;
+- the wrench against MuJoCo's constraint forces with the feet held by point (connect)
+  constraints;
+- the quaternion integration against mj_integratePos; the statics at the stance, in the
+  model and on MuJoCo's plant; the support polygon of the feet in contact.
+"""
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+import pytest
+
+import mppi_jax as mj
+from mppi_jax.contact import feet_polygon_distance
+from mppi_jax.dynamics import manifold
+from mppi_jax.robots import quadruped as qp
+from mppi_jax.support import support_region_from_points
+
+
+@pytest.fixture(scope="module")
+def robot64():
+    with jax.enable_x64(True):
+        return qp.load_quadruped()
+
+
+@pytest.fixture(scope="module")
+def robot32():
+    return qp.load_quadruped()
+
+
+def _states(robot, n, seed=0, spread=0.3, speed=1.0):
+    """Random states about the stance: joints inside their ranges, a random orientation."""
+    rng = np.random.default_rng(seed)
+    m = robot.mj_model
+    q = robot.q0 + rng.uniform(-spread, spread, (n, robot.nq))
+    act = list(robot.actuated_qpos)
+    lo, hi = robot.dof_range[list(robot.actuated_dofs)].T
+    q[:, act] = np.clip(q[:, act], lo + 0.05, hi - 0.05)
+    quat = rng.normal(size=(n, 4))
+    q[:, 3:7] = quat / np.linalg.norm(quat, axis=1, keepdims=True)
+    qd = rng.normal(0.0, speed, (n, m.nv))
+    tau = rng.uniform(-1, 1, (n, robot.nu)) * robot.tau_limits[:, 1]
+    return q, qd, tau
+
+
+def _mujoco_terms(robot, q, qd):
+    m = robot.mj_model
+    d = mujoco.MjData(m)
+    d.qpos[:], d.qvel[:] = q, qd
+    mujoco.mj_forward(m, d)
+    M = np.zeros((m.nv, m.nv))
+    mujoco.mj_fullM(m, d, M)
+    Jc, Jdot = [], []
+    for s in robot.contact_sites:
+        jp, jr = np.zeros((3, m.nv)), np.zeros((3, m.nv))
+        mujoco.mj_jacSite(m, d, jp, jr, s)
+        Jc.append(jp)
+        jp, jr = np.zeros((3, m.nv)), np.zeros((3, m.nv))
+        mujoco.mj_jacDot(m, d, jp, jr, d.site_xpos[s], int(m.site_bodyid[s]))
+        Jdot.append(jp)
+    return M, d.qfrc_bias.copy(), np.vstack(Jc), np.vstack(Jdot) @ qd
+
+
+def _rel(a, b):
+    return float(np.max(np.abs(np.asarray(a) - b)) / max(1.0, float(np.max(np.abs(b)))))
+
+
+def test_model_facts(robot32):
+    r = robot32
+    m = r.mj_model
+    assert (r.nq, r.nv, r.nu) == (19, 18, 12)
+    assert np.isclose(mujoco.mj_getTotalmass(m), 13.4)
+    assert r.rotations == ((3, 3),)  # the trunk's quaternion at qpos 3, its rotation at dof 3
+    assert r.base_dofs == tuple(range(6))
+    assert r.point_feet and r.contact_rows == ((0, 1, 2),) * 4
+    assert r.contact_full_rank
+    np.testing.assert_allclose(np.abs(r.tau_limits[:, 1]), [23.7, 23.7, 35.5] * 4)
+    # Counter-clockwise from above: the rear right, front right, front left, rear left.
+    assert [qp.LEGS[i] for i in r.feet_order] == ["RR", "FR", "FL", "RL"]
+    d = mujoco.MjData(m)
+    mujoco.mj_resetDataKeyframe(m, d, 0)
+    mujoco.mj_forward(m, d)
+    for s in r.contact_sites:  # the spheres (r 2 cm) touch the floor at the stance
+        assert abs(d.site_xpos[s][2] - 0.02) < 1e-4
+    assert qp.accepts(r) == []
+    assert mj.robots.planar_leg.accepts(r)  # and the planar family says why not
+
+
+def test_terms_match_mujoco(robot64):
+    r = robot64
+    q, qd, _ = _states(r, 6, seed=1)
+    with jax.enable_x64(True):
+        for i in range(len(q)):
+            t = mj.rigid_body_terms(r, jnp.asarray(q[i]), jnp.asarray(qd[i]))
+            M, h, Jc, jd = _mujoco_terms(r, q[i], qd[i])
+            assert _rel(t.M, M) < 1e-12
+            assert _rel(t.h, h) < 1e-12
+            assert _rel(t.Jc, Jc) < 1e-12
+            assert _rel(t.Jcdot_qd, jd) < 1e-10
+
+
+def test_jcdot_methods_agree(robot64):
+    with jax.enable_x64(True):
+        jvp = robot64.with_options(jcdot="jvp")
+        q, qd, _ = _states(robot64, 3, seed=2)
+        for i in range(3):
+            a = mj.rigid_body_terms(robot64, jnp.asarray(q[i]), jnp.asarray(qd[i])).Jcdot_qd
+            b = mj.rigid_body_terms(jvp, jnp.asarray(q[i]), jnp.asarray(qd[i])).Jcdot_qd
+            np.testing.assert_allclose(a, b, rtol=1e-10, atol=1e-10)
+
+
+@pytest.mark.parametrize("mask", [None, (1, 1, 0, 1), (0, 1, 1, 1)])
+def test_contact_condition(robot64, robot32, mask):
+    """Jc qdd + Jcdot qd = 0 on the feet down; a lifted foot carries nothing."""
+    for r, tol in ((robot64, 1e-10), (robot32, 2e-4)):
+        q, qd, tau = _states(r, 5, seed=3)
+        with jax.enable_x64(r is robot64):
+            cm = None if mask is None else jnp.asarray(mask, r.dtype)
+            for i in range(len(q)):
+                x = [jnp.asarray(v, r.dtype) for v in (q[i], qd[i], tau[i])]
+                out = mj.contact_dynamics(r, *x, contact_mask=cm)
+                t = mj.rigid_body_terms(r, x[0], x[1])
+                acc = np.asarray(t.Jc @ out.qdd + t.Jcdot_qd).reshape(4, 3)
+                down = np.ones(4, bool) if mask is None else np.asarray(mask, bool)
+                scale = max(1.0, float(np.max(np.abs(t.Jcdot_qd))))
+                assert np.max(np.abs(acc[down])) < tol * scale * 10
+                assert np.all(np.asarray(out.wrench).reshape(4, 3)[~down] == 0.0)
+                assert bool(out.ok)
+
+
+def test_mask_equals_the_robot_of_the_feet_down(robot64):
+    """Lifting a foot by the mask is the dynamics of the robot with three contact sites."""
+    with jax.enable_x64(True):
+        feet = [robot64.mj_model.site(s).name for s in robot64.contact_sites]
+        three = mj.load_robot(
+            robot64.mj_model, contact_sites=feet[:2] + feet[3:], support_sites=None
+        )
+        q, qd, tau = _states(robot64, 4, seed=5)
+        mask = jnp.asarray([1.0, 1.0, 0.0, 1.0])
+        for i in range(len(q)):
+            x = [jnp.asarray(v) for v in (q[i], qd[i], tau[i])]
+            a = mj.contact_dynamics(robot64, *x, contact_mask=mask)
+            b = mj.contact_dynamics(three, *x)
+            np.testing.assert_allclose(a.qdd, b.qdd, rtol=1e-9, atol=1e-9)
+            w = np.asarray(a.wrench).reshape(4, 3)
+            np.testing.assert_allclose(np.delete(w, 2, axis=0).ravel(), b.wrench, atol=1e-8)
+
+
+def test_mask_changes_compile_nothing(robot32):
+    from mppi_jax.dynamics.constrained import _contact_dynamics
+
+    q, qd, tau = (jnp.asarray(v[0], jnp.float32) for v in _states(robot32, 1, seed=6))
+    mj.contact_dynamics(robot32, q, qd, tau, contact_mask=jnp.ones(4))
+    n = _contact_dynamics._cache_size()
+    for mask in ((1, 0, 1, 1), (1, 1, 1, 0), (0, 1, 1, 1)):
+        mj.contact_dynamics(robot32, q, qd, tau, contact_mask=jnp.asarray(mask, jnp.float32))
+    assert _contact_dynamics._cache_size() == n
+    with pytest.raises(ValueError, match="contact_mask"):
+        mj.contact_dynamics(robot32, q, qd, tau, contact_mask=jnp.ones(3))
+    with pytest.raises(ValueError, match="0 \\(lifted\\) or 1"):
+        mj.contact_dynamics(robot32, q, qd, tau, contact_mask=jnp.full(4, 0.5))
+
+
+def _connect_model(robot, solimp):
+    """The quadruped with each foot's centre held by a point (connect) constraint to a mocap
+    anchor; contacts and joint limits off."""
+    spec = mujoco.MjSpec.from_file(str(mj.model_path("quadruped")))
+    for i, sid in enumerate(robot.contact_sites):
+        spec.worldbody.add_body(name=f"anchor{i}", mocap=True).add_site(name=f"anchor{i}")
+        eq = spec.add_equality(
+            type=mujoco.mjtEq.mjEQ_CONNECT,
+            objtype=mujoco.mjtObj.mjOBJ_SITE,
+            name1=robot.mj_model.site(sid).name,
+            name2=f"anchor{i}",
+        )
+        eq.solimp = [solimp, solimp, 0.001, 0.5, 2]
+    spec.option.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
+    spec.option.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_LIMIT)
+    return spec.compile()
+
+
+def test_matches_mujoco_connect(robot64):
+    """Agreement with MuJoCo's constrained dynamics, each foot's centre held by a connect.
+
+    On the constraint manifold (anchors at the feet, Jc qd = 0) MuJoCo's only difference
+    from the rigid Eq 3 is its soft-constraint regularisation, of order 1 - solimp[0]: as
+    for the legs' weld (tests/test_dynamics.py) the error is small at 0.9999 and shrinks
+    about tenfold with 1 - d.
+    """
+    r = robot64
+    q, qd, tau = _states(r, 6, seed=7)
+    errs = {}
+    with jax.enable_x64(True):
+        for solimp in (0.9999, 0.999):
+            m = _connect_model(r, solimp)
+            d = mujoco.MjData(m)
+            e_acc, e_frc = [], []
+            for i in range(len(q)):
+                Jc = _mujoco_terms(r, q[i], qd[i])[2]
+                v = qd[i] - np.linalg.pinv(Jc) @ (Jc @ qd[i])
+                out = mj.contact_dynamics(r, jnp.asarray(q[i]), jnp.asarray(v), jnp.asarray(tau[i]))
+                d.qpos[:], d.qvel[:], d.ctrl[:] = q[i], v, tau[i] * r.ctrl_per_torque
+                mujoco.mj_kinematics(m, d)
+                for k, sid in enumerate(r.contact_sites):
+                    d.mocap_pos[k] = d.site_xpos[sid]
+                mujoco.mj_forward(m, d)
+                e_acc.append(_rel(out.qdd, d.qacc))
+                e_frc.append(_rel(Jc.T @ np.asarray(out.wrench), d.qfrc_constraint))
+            errs[solimp] = (max(e_acc), max(e_frc))
+    acc4, frc4 = errs[0.9999]
+    acc3, frc3 = errs[0.999]
+    assert frc4 < 2e-3 and acc4 < 1e-2, errs
+    assert 5 < frc3 / frc4 < 20 and 5 < acc3 / acc4 < 20, errs
+
+
+def test_integrate_matches_mujoco(robot64):
+    q, qd, _ = _states(robot64, 5, seed=8, speed=3.0)
+    with jax.enable_x64(True):
+        for i in range(len(q)):
+            for dt in (0.005, 0.1):
+                want = q[i].copy()
+                mujoco.mj_integratePos(robot64.mj_model, want, qd[i], dt)
+                got = manifold.integrate(robot64, jnp.asarray(q[i]), jnp.asarray(qd[i]), dt)
+                np.testing.assert_allclose(got, want, atol=1e-12)
+
+
+def test_quaternion_maps():
+    with jax.enable_x64(True):
+        rng = np.random.default_rng(9)
+        for r in [*rng.normal(0, 1, (5, 3)), np.zeros(3), np.full(3, 1e-6)]:
+            r = jnp.asarray(r)
+            back = manifold.quat_log(manifold.quat_exp(r))
+            np.testing.assert_allclose(back, r, atol=1e-12)
+            R = np.zeros(9)
+            mujoco.mju_quat2Mat(R, np.asarray(manifold.quat_exp(r)))
+            np.testing.assert_allclose(
+                manifold.quat_to_mat(manifold.quat_exp(r)), R.reshape(3, 3), atol=1e-12
+            )
+        # The SO(3) error: 0.3 rad of yaw is 0.3 rad about z, whatever the quaternion's sign.
+        g = jnp.asarray(qp.goal_quat(0, 0, 0.3))
+        np.testing.assert_allclose(
+            qp.orientation_error(g, jnp.asarray([1.0, 0, 0, 0])), [0, 0, 0.3], atol=1e-12
+        )
+        np.testing.assert_allclose(
+            qp.orientation_error(-g, jnp.asarray([1.0, 0, 0, 0])), [0, 0, 0.3], atol=1e-12
+        )
+        R = np.zeros(9)
+        mujoco.mju_quat2Mat(R, qp.goal_quat(0.1, -0.2, 0.3))
+        cr, sr, cp, sp, cy, sy = (
+            np.cos(0.1),
+            np.sin(0.1),
+            np.cos(-0.2),
+            np.sin(-0.2),
+            np.cos(0.3),
+            np.sin(0.3),
+        )
+        Rz = np.array([[cy, -sy, 0], [sy, cy, 0], [0, 0, 1]])
+        Ry = np.array([[cp, 0, sp], [0, 1, 0], [-sp, 0, cp]])
+        Rx = np.array([[1, 0, 0], [0, cr, -sr], [0, sr, cr]])
+        np.testing.assert_allclose(R.reshape(3, 3), Rz @ Ry @ Rx, atol=1e-12)
+
+
+def test_statics(robot64):
+    r = robot64
+    weight = mujoco.mj_getTotalmass(r.mj_model) * 9.81
+    with jax.enable_x64(True):
+        q = jnp.asarray(r.q0)
+        tau, lam = mj.static_torques(r, q)
+        out = mj.contact_dynamics(r, q, jnp.zeros(r.nv), tau)
+        cq = mj.contact_quantities(r, out.wrench, mj.contact_frame(r, q))
+    assert np.max(np.abs(out.qdd)) < 1e-9
+    np.testing.assert_allclose(cq.normal_force, weight, rtol=1e-9)
+    assert bool(cq.inside) and float(cq.support_distance) < -0.05
+    assert np.all(np.asarray(lam).reshape(4, 3)[:, 2] > 0)
+    assert np.all(np.abs(tau) <= r.tau_limits[:, 1])
+    d = mujoco.MjData(r.mj_model)
+    d.qpos[:] = r.q0
+    mujoco.mj_forward(r.mj_model, d)
+    com = d.subtree_com[1]
+    np.testing.assert_allclose(cq.zmp[:2], com[:2], atol=1e-9)  # the CoP under the CoM
+
+
+def test_statics_hold_in_mujoco(robot64):
+    """The holding torques keep MuJoCo's plant standing: the trunk moves < 3 mm in 1 s."""
+    r = robot64
+    with jax.enable_x64(True):
+        tau, _ = mj.static_torques(r, jnp.asarray(r.q0))
+    m = r.mj_model
+    d = mujoco.MjData(m)
+    mujoco.mj_resetDataKeyframe(m, d, 0)
+    plant = mj.make_plant_params(r)
+    for _ in range(1000):
+        d.ctrl[:] = mj.plant.to_ctrl(r, mj.eq4(r, np.asarray(tau), r.q0, d.qpos, d.qvel, plant))
+        mujoco.mj_step(m, d)
+    assert np.linalg.norm(d.qpos[:3] - r.q0[:3]) < 3e-3
+    assert d.ncon == 4
+
+
+def test_feet_polygon_distance(robot32):
+    """Against the polygon of support_region_from_points, all four feet and each three."""
+    rng = np.random.default_rng(10)
+    order = robot32.feet_order
+    base = np.array([[0.19, 0.13], [-0.19, 0.13], [-0.19, -0.13], [0.19, -0.13]])
+    for trial in range(4):
+        feet = base + rng.normal(0, 0.02, base.shape)
+        for lifted in (None, 0, 1, 2, 3):
+            mask = np.ones(4)
+            if lifted is not None:
+                mask[lifted] = 0
+            region = support_region_from_points(feet[mask > 0])
+            for p in rng.uniform(-0.3, 0.3, (20, 2)):
+                want = np.max(region.normals @ p - region.offsets)
+                got = feet_polygon_distance(
+                    robot32,
+                    jnp.asarray(feet, jnp.float32),
+                    jnp.asarray(p, jnp.float32),
+                    jnp.asarray(mask),
+                )
+                assert abs(float(got) - want) < 1e-5, (trial, lifted, p)
+    assert order == (2, 3, 0, 1)
+    two = jnp.asarray([1.0, 0.0, 1.0, 0.0])  # a diagonal: the distance from its line
+    got = feet_polygon_distance(robot32, jnp.asarray(base), jnp.asarray([0.0, 0.05]), two)
+    assert abs(float(got) - 0.05 * np.cos(np.arctan2(0.26, 0.38))) < 1e-6
+
+
+def test_point_feet_load_errors(tmp_path):
+    m = mujoco.MjModel.from_xml_path(str(mj.model_path("quadruped")))
+    with pytest.raises(ValueError, match="forces only"):
+        mj.load_robot(
+            m,
+            contact_sites=("foot_FL", "foot_RL", "foot_RR"),
+            support_sites=None,
+            contact_rows=[("fx", "fz", "my")] * 3,
+        )
+    with pytest.raises(ValueError, match="at least three"):
+        mj.load_robot(m, contact_sites=("foot_FL", "foot_RL"), support_sites=None)
+    xml = mj.model_path("quadruped").read_text().replace('name="foot_RR"', 'name="toe_RR"')
+    p = tmp_path / "q.xml"
+    p.write_text(xml)
+    with pytest.raises(ValueError, match="foot_RR"):
+        qp.load_quadruped(str(p))
