@@ -346,3 +346,72 @@ def test_point_feet_load_errors(tmp_path):
     p.write_text(xml)
     with pytest.raises(ValueError, match="foot_RR"):
         qp.load_quadruped(str(p))
+
+
+@pytest.fixture(scope="module")
+def pose_controller(robot32):
+    task = qp.pose_task(robot32)
+    return qp.make_controller(robot32, task, num_samples=32)
+
+
+def test_controller_ticks_and_contact_changes_compile_nothing(robot32, pose_controller):
+    """20 ticks on the model's own prediction, then a foot lifted by the parameters: finite
+    commands, the trunk held, one compiled program."""
+    ctrl = pose_controller
+    params = ctrl.make_params()
+    state = ctrl.init(params, robot32.q0, jax.random.key(0))
+    q, qd = np.asarray(robot32.q0, np.float32), np.zeros(robot32.nv, np.float32)
+    sizes = []
+    for k in range(20):
+        if k == 10:
+            params = ctrl.make_params(contact=(1, 1, 0, 1), swing=np.zeros((4, 3)))
+        out, state = ctrl.step(params, state, q, qd)
+        q, qd = np.asarray(out.q_des), np.asarray(out.qd_des)
+        sizes.append(ctrl.step._cache_size())
+        assert bool(out.ok)
+        for name, value in out._asdict().items():
+            assert np.all(np.isfinite(np.asarray(value))), name
+    assert sizes[-1] == sizes[0]
+    assert np.all(np.abs(np.asarray(out.tau_star)) <= robot32.tau_limits[:, 1] + 1e-4)
+    assert abs(float(np.linalg.norm(q[3:7])) - 1.0) < 1e-5  # the quaternion stays unit
+    with pytest.raises(ValueError, match="at least three"):
+        ctrl.make_params(contact=(1, 0, 0, 1))
+
+
+def test_shift_for_puts_the_com_inside_the_three_feet(robot64):
+    """The weight shift before a lift: the CoM ends the margin inside the other three feet,
+    the feet where they stood."""
+    from mppi_jax.robots.quadruped.lift import _closest_in_triangle
+
+    m = robot64.mj_model
+    d = mujoco.MjData(m)
+
+    def com_and_feet(q):
+        d.qpos[:] = q
+        mujoco.mj_kinematics(m, d)
+        mujoco.mj_comPos(m, d)
+        return d.subtree_com[1][:2].copy(), np.array(
+            [d.site_xpos[s] for s in robot64.contact_sites]
+        )
+
+    com0, feet0 = com_and_feet(robot64.q0)
+    for foot in range(4):
+        shift, q = qp.shift_for(robot64, foot, margin=0.03)
+        com, feet = com_and_feet(q)
+        np.testing.assert_allclose(feet, feet0, atol=1e-6)
+        np.testing.assert_allclose(q[0:2] - robot64.q0[0:2], shift, atol=1e-12)
+        tri = np.delete(feet0[:, :2], foot, axis=0)
+        assert np.linalg.norm(_closest_in_triangle(com, tri, 0.03) - com) < 1e-4
+        assert np.linalg.norm(_closest_in_triangle(com0, tri, 0.03) - com0) > 0.01
+
+
+@pytest.mark.slow
+def test_pose_goal_on_the_mujoco_plant(robot32):
+    """The trunk 3 cm forward on MuJoCo's C plant: within 1 cm and 0.02 rad by 3 s and from
+    then on, no foot sliding 2 mm, every foot loaded (the family's defaults, seed 0)."""
+    task = qp.pose_task(robot32)
+    ctrl = qp.make_controller(robot32, task)
+    params = ctrl.make_params(goal=robot32.q0[:3] + [0.03, 0.0, 0.0])
+    log = qp.run_quadruped(ctrl, params, duration=3.5)
+    m = qp.pose_metrics(log, settle=3.0)
+    assert m["success"], m

@@ -20,7 +20,7 @@ from typing import NamedTuple
 from mppi_jax.controller import Controller
 from mppi_jax.prepare import prepare_model
 from mppi_jax.robot import MODELS, Robot, load_robot, model_path
-from mppi_jax.robots import planar_biped, planar_leg
+from mppi_jax.robots import planar_biped, planar_leg, quadruped
 
 __all__ = [
     "FAMILIES",
@@ -32,10 +32,15 @@ __all__ = [
     "task_names",
     "planar_biped",
     "planar_leg",
+    "quadruped",
 ]
 
 #: The robot families, by name (asked in this order: a biped is also a planar base).
-FAMILIES: dict[str, ModuleType] = {planar_biped.NAME: planar_biped, planar_leg.NAME: planar_leg}
+FAMILIES: dict[str, ModuleType] = {
+    planar_biped.NAME: planar_biped,
+    planar_leg.NAME: planar_leg,
+    quadruped.NAME: quadruped,
+}
 
 
 def family_of(robot: Robot) -> ModuleType:
@@ -76,6 +81,8 @@ class Setup(NamedTuple):
 def _robot(model: str) -> Robot:
     if model in planar_biped.MODELS:  # both feet down
         return planar_biped.load_biped(model).double
+    if model in quadruped.MODELS:  # four point feet
+        return quadruped.load_quadruped(model)
     return load_robot(model)
 
 
@@ -160,6 +167,12 @@ def build(
     """
     robot = load(model)
     fam = family_of(robot)
+    if fam is quadruped:
+        raise ValueError(
+            f"{model}: the quadruped's tasks (a trunk pose goal, a foot lifted) run through "
+            "mppi_jax.robots.quadruped (pose_task, make_controller, run_quadruped; "
+            "benchmarks/quadruped.py), not a named task of the planar families."
+        )
     if fam is planar_biped:
         raise ValueError(
             f"{model}: the biped's episodes change their contact set between ticks and run "

@@ -118,13 +118,14 @@ def load_biped(
     )
 
 
-def joint_inertia(robot: Robot, q=None) -> np.ndarray:
+def joint_inertia(robot: Robot, q=None, contact_mask=None) -> np.ndarray:
     """Each actuated joint's effective inertia under the robot's contact set ``(nu,)``.
 
     ``1 / (e_j^T Mc^-1 e_j)`` with ``Mc^-1 = M^-1 - M^-1 Jc^T (Jc M^-1 Jc^T)^-1 Jc M^-1``:
     the contact-consistent response of joint ``j`` to a torque on it alone (what Eq 3
     gives), at ``q`` (default the keyframe); from MuJoCo C. A joint of a leg whose foot is
-    down moves the body (large); of a lifted leg, the leg below it (small).
+    down moves the body (large); of a lifted leg, the leg below it (small). With
+    ``contact_mask`` (0/1 per contact site) only the sites at 1 hold.
     """
     m = robot.mj_model
     d = mujoco.MjData(m)
@@ -133,7 +134,10 @@ def joint_inertia(robot: Robot, q=None) -> np.ndarray:
     M = np.zeros((m.nv, m.nv))
     mujoco.mj_fullM(m, d, M)
     rows = []
-    for site, sel in zip(robot.contact_sites, robot.contact_rows):
+    mask = np.ones(len(robot.contact_sites)) if contact_mask is None else contact_mask
+    for site, sel, on in zip(robot.contact_sites, robot.contact_rows, mask):
+        if not on:
+            continue
         jp, jr = np.zeros((3, m.nv)), np.zeros((3, m.nv))
         mujoco.mj_jacSite(m, d, jp, jr, site)
         rows.append(np.vstack([jp, jr])[list(sel)])

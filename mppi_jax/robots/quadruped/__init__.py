@@ -4,8 +4,9 @@ The shipped ``quadruped`` (12 joints: hip abduction, hip and knee per leg) belon
 as does any model with a free root joint and sites ``foot_FL``, ``foot_RL``, ``foot_RR``,
 ``foot_FR`` at its feet' centres. What the family holds: the robot with its point feet
 (:mod:`.model`), the pose task (:mod:`.tasks`: a trunk pose goal on the feet in contact,
-a foot unloaded, lifted to a target and put back), the defaults (:mod:`.defaults`) and the
-closed loop on the C plant (:mod:`.episode`).
+a foot unloaded, lifted to a target and put back), the defaults (:mod:`.defaults`), the
+closed loop on the C plant (:mod:`.episode`) and the schedule of a foot lifted and put
+back (:mod:`.lift`).
 
 Example::
 
@@ -22,6 +23,7 @@ from __future__ import annotations
 from mppi_jax.robot import Robot
 from mppi_jax.robots.quadruped.defaults import default_config, make_controller
 from mppi_jax.robots.quadruped.episode import QuadrupedLog, pose_metrics, run_quadruped
+from mppi_jax.robots.quadruped.lift import Phase, lift_schedule, shift_for
 from mppi_jax.robots.quadruped.model import (
     LEGS,
     feet_of,
@@ -39,12 +41,14 @@ __all__ = [
     "MODELS",
     "LEGS",
     "WEIGHTS",
+    "Phase",
     "PoseParams",
     "QuadrupedLog",
     "accepts",
     "default_config",
     "feet_of",
     "goal_quat",
+    "lift_schedule",
     "load_quadruped",
     "make_controller",
     "orientation_error",
@@ -52,6 +56,7 @@ __all__ = [
     "pose_task",
     "rpy_to_quat",
     "run_quadruped",
+    "shift_for",
     "trunk_pose",
     "trunk_velocity",
 ]

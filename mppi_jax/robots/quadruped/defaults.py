@@ -5,6 +5,15 @@
   Eq 3 evaluations per sample.
 - The noise is the library's: 5 % of each torque limit per control period
   (:data:`mppi_jax.controller.SIGMA`), scaled for the 10 ms step as the controller does.
+- The temperature is 0.2 of the sample costs' spread (the library's default is 0.5). With
+  twelve joints most of a sample's torque noise goes into the feet's internal forces and
+  into motions the cost only sees as noise, so the costs of the samples differ mostly by
+  chance; weighing the better ones harder (0.2) is what made the trunk settle: on the
+  +3 cm forward goal, seed 0, 0.5 left it 1.5 cm off after 3 s, 0.2 within 3 mm from
+  0.4 s on. A measured choice (benchmarks/quadruped_pose.py reports the whole goal set).
+- A disturbance observer of 0.25 s (``observer_time``), as the legs have: the plant's feet
+  are spheres that roll and sink a millimetre into a soft floor, the model's are points
+  held still; the observer takes out the steady part of that difference.
 - Joint stops are off in the rollouts (``joint_stops="off"``): the pose task keeps the
   joints inside their ranges by a cost, and the held-joint branch would compile the whole
   rollout twice.
@@ -12,17 +21,28 @@
 
 from __future__ import annotations
 
-from mppi_jax.controller import SIGMA, TEMPERATURE, Controller, ControllerConfig
+from mppi_jax.controller import SIGMA, Controller, ControllerConfig
 from mppi_jax.controller import make_controller as _make_controller
 from mppi_jax.robot import Robot
 from mppi_jax.types import Task
 
-__all__ = ["HORIZON", "ROLLOUT_DT", "default_config", "make_controller"]
+__all__ = [
+    "HORIZON",
+    "ROLLOUT_DT",
+    "TEMPERATURE",
+    "OBSERVER_TIME",
+    "default_config",
+    "make_controller",
+]
 
 #: Rollout steps.
 HORIZON = 10
 #: The rollouts' model step [s].
 ROLLOUT_DT = 0.01
+#: MPPI's relative temperature.
+TEMPERATURE = 0.2
+#: The disturbance observer's time constant [s].
+OBSERVER_TIME = 0.25
 
 
 def default_config(robot: Robot, **overrides) -> ControllerConfig:
@@ -33,6 +53,7 @@ def default_config(robot: Robot, **overrides) -> ControllerConfig:
         "dt": 0.005,
         "rollout_dt": ROLLOUT_DT,
         "joint_stops": "off",
+        "observer_time": OBSERVER_TIME,
     }
     cfg.update({k: v for k, v in overrides.items() if v is not None})
     return ControllerConfig(**cfg)

@@ -138,7 +138,9 @@ def run_quadruped(
       q0: initial position ``(nq,)`` (default the stance keyframe), at rest.
       key: the controller's PRNG key (default ``jax.random.key(0)``).
       schedule: ``schedule(k, t, data, params) -> params or None`` before tick ``k``: new
-        parameters from that tick on (same structure: no recompile).
+        parameters from that tick on (same structure: no recompile). Where they change the
+        contact mask, MPPI's mean restarts from zero (its corrections were about the old
+        contact set's holding torque).
       plant_model: the plant's own ``MjModel`` (default the robot's).
 
     Returns:
@@ -195,6 +197,12 @@ def run_quadruped(
         if schedule is not None:
             new = schedule(k, k * dt, d, params)
             if new is not None:
+                if not np.array_equal(
+                    np.asarray(new.task.contact), np.asarray(params.task.contact)
+                ):
+                    # The corrections are about the holding torque of the old contact set;
+                    # on a new one they start again from zero.
+                    state = state._replace(mppi=state.mppi._replace(mean=0.0 * state.mppi.mean))
                 params = new
         q, qd = d.qpos.copy(), d.qvel.copy()
         t0 = time.perf_counter()

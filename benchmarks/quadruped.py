@@ -1,0 +1,169 @@
+"""The quadruped on MuJoCo's C plant: trunk pose goals on four feet, and a foot lifted.
+
+Cases (the family's defaults, ``--seeds`` each):
+
+- ``stand``: the stance goal;
+- ``x+``, ``x-``, ``y+``, ``y-``, ``z+``, ``z-``: the trunk 3 cm along each axis;
+- ``roll+`` ... ``yaw-``: the trunk turned 0.15 rad about each axis;
+- ``lift <leg>`` (``--lift``): the trunk shifts over the other three feet, the foot is
+  unloaded, lifted 3 cm for ``--hold`` s and put back
+  (:func:`mppi_jax.robots.quadruped.lift_schedule`).
+
+A pose case succeeds when the trunk is within 1 cm and 0.02 rad of its goal from 3 s on at
+the latest and stays there, no foot slides over 2 mm, every foot carries > 0 N, nothing but
+the feet touches the floor and every tick is clean (:func:`pose_metrics`). A lift succeeds
+when, over the hold, the lifted foot stays 3 cm +- 1 cm up, the feet down carry > 0 N
+and slide < 2 mm, nothing else touches, and the foot is back down at the end.
+
+Usage: ``python benchmarks/quadruped.py [--seeds 0 1 2 3 4] [--cases ...] [--lift RR]``.
+Writes a table (stdout and ``--out`` .md) and the JSON beside it (atomically).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import sys
+import time
+from pathlib import Path
+
+import jax
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from mppi_jax.files import dumps, write_atomic  # noqa: E402
+from mppi_jax.robots import quadruped as qp  # noqa: E402
+
+POSES = {
+    "stand": (0, 0, 0, 0, 0, 0),
+    "x+": (0.03, 0, 0, 0, 0, 0),
+    "x-": (-0.03, 0, 0, 0, 0, 0),
+    "y+": (0, 0.03, 0, 0, 0, 0),
+    "y-": (0, -0.03, 0, 0, 0, 0),
+    "z+": (0, 0, 0.03, 0, 0, 0),
+    "z-": (0, 0, -0.03, 0, 0, 0),
+    "roll+": (0, 0, 0, 0.15, 0, 0),
+    "roll-": (0, 0, 0, -0.15, 0, 0),
+    "pitch+": (0, 0, 0, 0, 0.15, 0),
+    "pitch-": (0, 0, 0, 0, -0.15, 0),
+    "yaw+": (0, 0, 0, 0, 0, 0.15),
+    "yaw-": (0, 0, 0, 0, 0, -0.15),
+}
+
+
+def lift_metrics(log, foot: int, phases, height: float = 0.03) -> dict:
+    """What the lift did: the lifted foot's height over the hold, the feet down, the end."""
+    t = log.t
+    start = {p.name: p.start for p in phases}
+    hold = (t >= start["lift"] + 0.5) & (t < start["lower"])
+    z0 = log.foot[0, foot, 2]
+    up = log.foot[hold, foot, 2] - z0
+    others = [i for i in range(log.fz.shape[1]) if i != foot]
+    fz_down = np.min(log.fz[:, others])
+    back = "down" in start and log.fz[-1, foot] > qp.episode.DOWN_FZ
+    out = {
+        "lift_min": float(up.min()) if up.size else None,
+        "lift_max": float(up.max()) if up.size else None,
+        "min_fz_others": float(fz_down),
+        "max_slip": float(log.slip.max()),
+        "other_contacts": int(log.other_contacts.max()),
+        "back_down_at": start.get("down"),
+        "clean": bool(log.ok.all()),
+    }
+    out["success"] = bool(
+        up.size
+        and abs(out["lift_min"] - height) < 0.01
+        and abs(out["lift_max"] - height) < 0.01
+        and fz_down > 0
+        and out["max_slip"] < 0.002
+        and out["other_contacts"] == 0
+        and back
+        and out["clean"]
+    )
+    return out
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
+    p.add_argument("--cases", nargs="+", default=list(POSES), choices=list(POSES))
+    p.add_argument("--lift", nargs="*", default=[], choices=list(qp.LEGS))
+    p.add_argument("--hold", type=float, default=5.0, help="lift: time on three feet [s]")
+    p.add_argument("--duration", type=float, default=4.0, help="pose cases [s]")
+    p.add_argument("--samples", type=int, default=None)
+    p.add_argument("--out", default="benchmarks/results/quadruped/pose.md")
+    a = p.parse_args(argv)
+
+    robot = qp.load_quadruped()
+    task = qp.pose_task(robot)
+    ctrl = qp.make_controller(robot, task, num_samples=a.samples)
+    rows = []
+    for name in a.cases:
+        dx, dy, dz, r, pi, y = POSES[name]
+        params = ctrl.make_params(goal=robot.q0[:3] + [dx, dy, dz], rpy=(r, pi, y))
+        for seed in a.seeds:
+            t0 = time.perf_counter()
+            log = qp.run_quadruped(ctrl, params, duration=a.duration, key=jax.random.key(seed))
+            m = qp.pose_metrics(log, settle=3.0)
+            rows.append({"case": name, "seed": seed, "wall_s": time.perf_counter() - t0, **m})
+            print(json.dumps({k: rows[-1][k] for k in ("case", "seed", "success")}), flush=True)
+    for leg in a.lift:
+        foot = qp.LEGS.index(leg)
+        for seed in a.seeds:
+            params = ctrl.make_params()
+            schedule, phases = qp.lift_schedule(robot, params, foot, t_hold=a.hold)
+            dur = 1.5 + a.hold + 1.5
+            t0 = time.perf_counter()
+            log = qp.run_quadruped(
+                ctrl, params, duration=dur, key=jax.random.key(seed), schedule=schedule
+            )
+            m = lift_metrics(log, foot, phases)
+            m["tick_median_ms"] = float(np.median(log.compute_time) * 1e3)
+            rows.append(
+                {"case": f"lift {leg}", "seed": seed, "wall_s": time.perf_counter() - t0, **m}
+            )
+            print(json.dumps({k: rows[-1][k] for k in ("case", "seed", "success")}), flush=True)
+
+    machine = f"{platform.processor() or platform.machine()}, {jax.devices()[0].platform}"
+    lines = [
+        f"# Quadruped on the MuJoCo C plant ({machine}; N = {ctrl.config.num_samples}, "
+        f"T = {ctrl.config.horizon} x {ctrl.config.rollout_dt * 1e3:.0f} ms)",
+        "",
+        "| case | passed | final pos err [mm] (max) | final angle err [mrad] (max) | "
+        "within since [s] (max) | max slip [mm] | min fz down [N] | tick median [ms] |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for name in [*a.cases, *[f"lift {leg}" for leg in a.lift]]:
+        rs = [r for r in rows if r["case"] == name]
+        ok = sum(r["success"] for r in rs)
+        if name.startswith("lift"):
+            lines.append(
+                f"| {name} | {ok}/{len(rs)} | lifted "
+                f"{min(r['lift_min'] or 0 for r in rs) * 1e3:.1f}.."
+                f"{max(r['lift_max'] or 0 for r in rs) * 1e3:.1f} mm | | back down at "
+                f"{[r['back_down_at'] for r in rs]} | {max(r['max_slip'] for r in rs) * 1e3:.2f} | "
+                f"{min(r['min_fz_others'] for r in rs):.1f} | "
+                f"{np.median([r['tick_median_ms'] for r in rs]):.1f} |"
+            )
+            continue
+        since = [r["within_since"] for r in rs]
+        lines.append(
+            f"| {name} | {ok}/{len(rs)} | {max(r['final_position_error'] for r in rs) * 1e3:.1f} | "
+            f"{max(r['final_angle_error'] for r in rs) * 1e3:.1f} | "
+            f"{'never' if None in since else f'{max(since):.2f}'} | "
+            f"{max(r['max_slip'] for r in rs) * 1e3:.2f} | "
+            f"{min(r['min_fz_down'] for r in rs):.1f} | "
+            f"{np.median([r['tick_median_ms'] for r in rs]):.1f} |"
+        )
+    table = "\n".join(lines) + "\n"
+    print(table)
+    out = Path(a.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    write_atomic(out, table)
+    write_atomic(out.with_suffix(".json"), dumps({"machine": machine, "rows": rows}))
+
+
+if __name__ == "__main__":
+    main()

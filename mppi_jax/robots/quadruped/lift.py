@@ -1,0 +1,211 @@
+"""A foot lifted and put back: the weight shift that makes room for it, and its schedule.
+
+Standing on three feet needs the centre of mass over their triangle, and the shipped
+quadruped's stands over the diagonal of the two feet beside the one to lift (its legs' mass
+sits behind the hips), so the trunk moves first. :func:`shift_for` computes the smallest
+horizontal trunk shift that puts the CoM ``margin`` inside the triangle of the other three
+feet (the trunk carries the legs' upper parts with it; the shift is iterated on the model's
+CoM with the feet held, a few Gauss-Newton steps). :func:`lift_schedule` then runs, on the
+pose task's parameters (traced values: nothing compiles):
+
+1. ``shift``: the trunk goal moves by that shift, four feet down;
+2. ``unload``: the foot to lift is unloaded (the task's ``unload``) for ``t_unload``;
+3. ``lift``: the contact mask drops it and its target is ``height`` above where it stood;
+   held for ``t_hold``;
+4. ``lower``: its target is where it stood; when the plant's foot is within ``touch`` of
+   the floor it is in contact again (mask 1) and the trunk goal goes back.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import mujoco
+import numpy as np
+
+from mppi_jax.robot import Robot
+from mppi_jax.robots.planar_biped.biped import joint_inertia
+
+__all__ = ["Phase", "shift_for", "lift_schedule"]
+
+
+class Phase(NamedTuple):
+    """A phase of the lift: its name and start time [s].
+
+    The ``lower`` phase starts when the foot is sent down; ``down`` when the plant's foot
+    touches.
+    """
+
+    name: str
+    start: float
+
+
+def _com_and_feet(robot: Robot, q):
+    m = robot.mj_model
+    d = mujoco.MjData(m)
+    d.qpos[:] = q
+    mujoco.mj_kinematics(m, d)
+    mujoco.mj_comPos(m, d)
+    feet = np.array([d.site_xpos[s] for s in robot.contact_sites])
+    return d.subtree_com[1].copy(), feet
+
+
+def _closest_in_triangle(p, tri, margin):
+    """The closest point to ``p`` of the triangle ``tri`` ``(3, 2)`` shrunk by ``margin``."""
+    c = tri.mean(axis=0)
+    area = np.cross(tri[1] - tri[0], tri[2] - tri[0])
+    if area < 0:
+        tri = tri[::-1]
+    # Shrink: each edge moves inward by margin; the new vertices are the edges' crossings.
+    lines = []
+    for i in range(3):
+        a, b = tri[i], tri[(i + 1) % 3]
+        e = (b - a) / np.linalg.norm(b - a)
+        n = np.array([e[1], -e[0]])  # outward for a counter-clockwise triangle
+        lines.append((n, n @ a - margin))
+    verts = []
+    for i in range(3):
+        (n1, b1), (n2, b2) = lines[i - 1], lines[i]
+        verts.append(np.linalg.solve(np.stack([n1, n2]), [b1, b2]))
+    verts = np.array(verts)
+    if all(n @ p <= b for n, b in lines):
+        return p
+    best, dist = c, np.inf
+    for i in range(3):
+        a, b = verts[i], verts[(i + 1) % 3]
+        t = np.clip((p - a) @ (b - a) / ((b - a) @ (b - a)), 0.0, 1.0)
+        x = a + t * (b - a)
+        if np.linalg.norm(x - p) < dist:
+            best, dist = x, np.linalg.norm(x - p)
+    return best
+
+
+def shift_for(robot: Robot, foot: int, margin: float = 0.03, q=None):
+    """The trunk's horizontal shift that puts the CoM ``margin`` inside the other feet.
+
+    The feet stay where they stand at ``q`` (default the keyframe); the CoM is the model's
+    with the legs' joints solved for the moved trunk (each leg's foot held: a few damped
+    Gauss-Newton steps on MuJoCo's Jacobians).
+
+    Args:
+      robot: the quadruped.
+      foot: the foot to lift (index into ``robot.contact_sites``).
+      margin: how far inside the triangle of the other three feet the CoM goes [m].
+      q: the stance (default the keyframe).
+
+    Returns:
+      ``(shift, q_shifted)``: the trunk's shift ``(2,)`` [m] and the stance after it
+      ``(nq,)`` (the feet where they were).
+    """
+    q = np.array(robot.q0 if q is None else q, dtype=float)
+    com, feet = _com_and_feet(robot, q)
+    others = [i for i in range(len(robot.contact_sites)) if i != foot]
+    tri = feet[others, :2]
+    m = robot.mj_model
+    d = mujoco.MjData(m)
+    shift = np.zeros(2)
+    for _ in range(6):
+        target = _closest_in_triangle(com[:2], tri, margin)
+        shift = shift + (target - com[:2])
+        x = q.copy()
+        x[0:2] = q[0:2] + shift
+        for _ in range(20):  # legs: keep every foot where it stood
+            d.qpos[:] = x
+            mujoco.mj_kinematics(m, d)
+            mujoco.mj_comPos(m, d)
+            err, rows = [], []
+            for s, p in zip(robot.contact_sites, feet):
+                jp = np.zeros((3, m.nv))
+                mujoco.mj_jacSite(m, d, jp, None, s)
+                err.append(p - d.site_xpos[s])
+                rows.append(jp[:, 6:])
+            J, e = np.vstack(rows), np.concatenate(err)
+            dq = np.linalg.solve(J.T @ J + 1e-8 * np.eye(J.shape[1]), J.T @ e)
+            x[7:] += dq
+            if np.max(np.abs(e)) < 1e-9:
+                break
+        com, _ = _com_and_feet(robot, x)
+        if np.linalg.norm(_closest_in_triangle(com[:2], tri, margin) - com[:2]) < 1e-5:
+            break
+    return shift, x
+
+
+def lift_schedule(
+    robot: Robot,
+    params,
+    foot: int,
+    *,
+    height: float = 0.03,
+    margin: float = 0.03,
+    t_shift: float = 1.0,
+    t_unload: float = 0.5,
+    t_hold: float = 5.0,
+    touch: float = 0.002,
+):
+    """A :func:`mppi_jax.robots.quadruped.run_quadruped` schedule that lifts ``foot``.
+
+    Args:
+      robot: the quadruped.
+      params: the controller's parameters at the start (the pose task's, four feet down).
+      foot: index of the foot to lift (into ``robot.contact_sites``).
+      height: how high to lift it [m].
+      margin: how far inside the three feet's triangle the CoM goes first [m].
+      t_shift: time for the trunk's shift [s].
+      t_unload: time to unload the foot [s].
+      t_hold: time on three feet with the foot up [s].
+      touch: the plant's foot this close to where it stood counts as down again [m].
+
+    Returns:
+      ``(schedule, phases)``: the callable, and the :class:`Phase` list (times at which
+      each starts; the last, ``"down"``, is filled in when the foot touches).
+    """
+    task = params.task
+    dtype = task.goal_pos.dtype
+    shift, _ = shift_for(robot, foot, margin)
+    _, feet = _com_and_feet(robot, robot.q0)
+    home = feet[foot]
+    goal0 = np.asarray(task.goal_pos, dtype=float)
+    n = len(robot.contact_sites)
+    one = np.eye(n)[foot]
+    t1, t2 = t_shift, t_shift + t_unload
+    t3 = t2 + t_hold
+    phases = [Phase("shift", 0.0), Phase("unload", t1), Phase("lift", t2), Phase("lower", t3)]
+    state = {"down": False}
+
+    def put(p, **kw):
+        vals = {k: np.asarray(v, dtype) for k, v in kw.items()}
+        return p._replace(task=p.task._replace(**vals))
+
+    # A lifted leg moves only itself: the noise fit to the body it moved standing would
+    # fling it. Its joints' noise scales by the square root of their effective inertia
+    # lifted over standing (as the planar biped's lifted leg does: between the same torque
+    # and the same acceleration).
+    standing = joint_inertia(robot)
+    lifted = joint_inertia(robot, contact_mask=1.0 - np.eye(len(robot.contact_sites))[foot])
+    sigma_up = np.asarray(params.sigma, float) * np.sqrt(np.minimum(lifted / standing, 1.0))
+    sigma0 = np.asarray(params.sigma, float)
+
+    def schedule(k, t, data, p):
+        shifted = goal0 + np.array([shift[0], shift[1], 0.0])
+        swing = np.zeros((n, 3))
+        if k == 0:
+            return put(p, goal_pos=shifted)
+        if abs(t - t1) < 1e-9:
+            return put(p, unload=one)
+        if abs(t - t2) < 1e-9:
+            swing[foot] = home + [0.0, 0.0, height]
+            p = p._replace(sigma=np.asarray(sigma_up, dtype))
+            return put(p, unload=np.zeros(n), contact=1.0 - one, swing=swing)
+        if abs(t - t3) < 1e-9:
+            swing[foot] = home
+            return put(p, swing=swing)
+        if t > t3 and not state["down"]:
+            z = data.site_xpos[robot.contact_sites[foot]][2]
+            if z - home[2] < touch:
+                state["down"] = True
+                phases.append(Phase("down", t))
+                p = p._replace(sigma=np.asarray(sigma0, dtype))
+                return put(p, contact=np.ones(n), goal_pos=goal0)
+        return None
+
+    return schedule, phases
