@@ -21,6 +21,7 @@ import mujoco
 import numpy as np
 from mujoco import mjx
 
+from mppi_jax.dynamics.manifold import position_map
 from mppi_jax.dynamics.options import resolve_options
 from mppi_jax.dynamics.planar import PlanarTree
 from mppi_jax.support import (
@@ -432,7 +433,8 @@ def load_robot(
         m = mujoco.MjModel.from_xml_path(str(path))
         name = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_MODEL, 0) or path.stem
 
-    rotations = _rotations(m)
+    # (qpos, dof) addresses of each free or ball joint's quaternion and rotation.
+    rotations = tuple((qa, da) for kind, qa, da, _ in position_map(m) if kind == "quat")
     B, actuated, actuated_qpos, lim, ctrl_per_torque = actuation(m)
     base = tuple(i for i in range(m.nv) if i not in actuated)
     if not base:
@@ -562,18 +564,6 @@ def load_robot(
         rotations=rotations,
         feet_order=feet_order,
     )
-
-
-def _rotations(m: mujoco.MjModel) -> tuple[tuple[int, int], ...]:
-    """``(qpos address, dof address)`` of each free or ball joint's quaternion and rotation."""
-    out = []
-    for j in range(m.njnt):
-        kind = int(m.jnt_type[j])
-        if kind == int(mujoco.mjtJoint.mjJNT_FREE):
-            out.append((int(m.jnt_qposadr[j]) + 3, int(m.jnt_dofadr[j]) + 3))
-        elif kind == int(mujoco.mjtJoint.mjJNT_BALL):
-            out.append((int(m.jnt_qposadr[j]), int(m.jnt_dofadr[j])))
-    return tuple(out)
 
 
 def _feet_polygon(m: mujoco.MjModel, d: mujoco.MjData, sites, names):

@@ -53,7 +53,8 @@ def _com_and_feet(robot: Robot, q):
 def _closest_in_triangle(p, tri, margin):
     """The closest point to ``p`` of the triangle ``tri`` ``(3, 2)`` shrunk by ``margin``."""
     c = tri.mean(axis=0)
-    area = np.cross(tri[1] - tri[0], tri[2] - tri[0])
+    a, b = tri[1] - tri[0], tri[2] - tri[0]
+    area = a[0] * b[1] - a[1] * b[0]
     if area < 0:
         tri = tri[::-1]
     # Shrink: each edge moves inward by margin; the new vertices are the edges' crossings.
