@@ -14,7 +14,8 @@ Modules, each depending only on those above it (and on :mod:`mppi_jax.types`,
   integration, statics, and the checked public entry points re-exported here.
 
 :mod:`mppi_jax.robot` imports the first four (at load time it describes the tree, maps the
-positions and resolves the options), so none of this package imports :mod:`mppi_jax.robot` at run time.
+positions and resolves the options), so none of this package imports :mod:`mppi_jax.robot`
+at run time.
 """
 
 from mppi_jax.dynamics.constrained import (
