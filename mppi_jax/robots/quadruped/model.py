@@ -13,7 +13,7 @@ import mujoco
 import numpy as np
 
 from mppi_jax.dynamics.manifold import quat_conj, quat_log, quat_mul, quat_rotate
-from mppi_jax.robot import Robot, load_robot
+from mppi_jax.robot import Robot, load_robot, model_path
 
 __all__ = [
     "LEGS",
@@ -62,8 +62,6 @@ def load_quadruped(path="quadruped", *, linalg: str = "lapack", jcdot: str = "an
     """
     m = path if isinstance(path, mujoco.MjModel) else None
     if m is None:
-        from mppi_jax.robot import model_path
-
         m = mujoco.MjModel.from_xml_path(str(model_path(str(path))))
     feet = feet_of(m)
     if len(feet) != 4:
