@@ -10,7 +10,7 @@
 
 Both are timed in one process, interleaved call by call; the compile (first call) is timed
 apart. Usage: ``python benchmarks/bench_quadruped.py [--samples 32 64 128 256 512]
-[--steps 100] [--out benchmarks/results/quadruped/bench_cpu.json]``.
+[--horizons 10] [--linalg lapack|unrolled] [--steps 100] [--out benchmarks/results/quadruped/bench_cpu.json]``.
 """
 
 from __future__ import annotations
@@ -27,12 +27,12 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 
-def _ours(robot, N):
+def _ours(robot, N, T):
     import jax
 
     from mppi_jax.robots import quadruped as qp
 
-    ctrl = qp.make_controller(robot, qp.pose_task(robot), num_samples=N)
+    ctrl = qp.make_controller(robot, qp.pose_task(robot), num_samples=N, horizon=T)
     params = ctrl.make_params(goal=robot.q0[:3] + [0.03, 0.0, 0.0])
     state = [ctrl.init(params, robot.q0, jax.random.key(0))]
     dt = np.dtype(robot.dtype)
@@ -101,7 +101,9 @@ def _stats(ts):
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument("--samples", type=int, nargs="+", default=[32, 64, 128, 256, 512])
+    p.add_argument("--horizons", type=int, nargs="+", default=[10], help="model steps T")
     p.add_argument("--steps", type=int, default=100)
+    p.add_argument("--linalg", default="lapack", choices=("lapack", "unrolled"))
     p.add_argument("--threads", type=int, default=os.cpu_count())
     p.add_argument("--out", default="benchmarks/results/quadruped/bench_cpu.json")
     a = p.parse_args(argv)
@@ -113,11 +115,11 @@ def main(argv=None):
     from mppi_jax.robots import quadruped as qp
 
     runtime.tune_cpu()
-    robot = qp.load_quadruped()
+    robot = qp.load_quadruped(linalg=a.linalg)
     q, qd = np.asarray(robot.q0, float), np.zeros(robot.nv)
     rows = []
-    for N in a.samples:
-        ours, T, step = _ours(robot, N)
+    for N, T in [(N, T) for T in a.horizons for N in a.samples]:
+        ours, T, step = _ours(robot, N, T)
         native = _Native(robot, N, T, step, a.threads)
         t0 = time.perf_counter()
         ours(q, qd)
@@ -140,12 +142,14 @@ def main(argv=None):
         "cores": os.cpu_count(),
         "device": str(jax.devices()[0]),
         "jax": jax.__version__,
+        "dtype": str(robot.dtype),
+        "linalg": a.linalg,
     }
-    lines = [f"machine: {machine}", "", "| impl | N | median [ms] | p99 [ms] | compile [s] |"]
-    lines.append("|---|---|---|---|---|")
+    lines = [f"machine: {machine}", "", "| impl | N | T | median [ms] | p99 [ms] | compile [s] |"]
+    lines.append("|---|---|---|---|---|---|")
     for r in rows:
         c = f"{r['compile_s']:.1f}" if "compile_s" in r else ""
-        lines.append(f"| {r['impl']} | {r['N']} | {r['median_ms']:.2f} | {r['p99_ms']:.2f} | {c} |")
+        lines.append(f"| {r['impl']} | {r['N']} | {r['T']} | {r['median_ms']:.2f} | {r['p99_ms']:.2f} | {c} |")
     print("\n".join(lines))
     out = Path(a.out)
     out.parent.mkdir(parents=True, exist_ok=True)
