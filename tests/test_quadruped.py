@@ -415,3 +415,29 @@ def test_pose_goal_on_the_mujoco_plant(robot32):
     log = qp.run_quadruped(ctrl, params, duration=3.5)
     m = qp.pose_metrics(log, settle=3.0)
     assert m["success"], m
+
+
+@pytest.mark.slow
+def test_mjx_plant_matches_the_c_plant(robot32, pose_controller):
+    """A batch of two pose goals on the MJX plant: each episode the C plant's to 1e-4 (the
+    state), 0.05 N (each foot's load) and 0.1 mm (slip); a second batch compiles nothing."""
+    from mppi_jax.sim import mjx_plant
+
+    ctrl = pose_controller
+    goals = [dict(goal=robot32.q0[:3] + [0.03, 0.0, 0.0]), dict(rpy=(0.0, 0.0, 0.15))]
+    params = [ctrl.make_params(**g) for g in goals]
+    keys = jax.random.split(jax.random.key(0), 2)
+    batch = mjx_plant.stack_params(params)
+    logs = qp.run_quadruped_mjx_batch(ctrl, batch, keys, duration=0.25)
+    n = mjx_plant.compile_count()
+    assert len(logs) == 2
+    for p, k, lm in zip(params, keys, logs):
+        lc = qp.run_quadruped(ctrl, p, duration=0.25, key=k)
+        np.testing.assert_allclose(lm.q, lc.q, atol=1e-4)
+        np.testing.assert_allclose(lm.fz, lc.fz, atol=0.05)
+        np.testing.assert_allclose(lm.slip, lc.slip, atol=1e-4)
+        np.testing.assert_allclose(lm.goal, lc.goal)
+        assert np.all(lm.fz > 1.0) and lm.ok.all() and lm.other_contacts.max() == 0
+    assert np.abs(logs[0].q[-1, 0] - logs[1].q[-1, 0]) > 1e-3  # the goals differ
+    qp.run_quadruped_mjx_batch(ctrl, batch, keys, duration=0.25)
+    assert mjx_plant.compile_count() == n

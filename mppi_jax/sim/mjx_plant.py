@@ -171,7 +171,15 @@ def _signature(args) -> str:
 
 
 def compiled_episode(
-    controller, n_ticks: int, substeps: int, args, *, batch=None, mesh=None, on_compile=None
+    controller,
+    n_ticks: int,
+    substeps: int,
+    args,
+    *,
+    batch=None,
+    mesh=None,
+    on_compile=None,
+    make=episode_fn,
 ):
     """The compiled episode program for ``args`` (cached), and its compile time [s].
 
@@ -186,17 +194,19 @@ def compiled_episode(
         replicated); ``None``: wherever JAX puts it.
       on_compile: on a cache miss, called with None before the compile and with its wall
         time [s] after it (not called on a hit).
+      make: the episode's builder ``make(controller, n_ticks, substeps)`` (default
+        :func:`episode_fn`; a robot family may bring its own, with its own measurements).
 
     Returns:
       ``(program, compile_s)``; ``compile_s`` is 0 on a cache hit.
     """
     # By identity (a controller holds arrays); the entry keeps the controller alive, so its
     # id cannot be reused while the entry exists.
-    key = (id(controller), n_ticks, substeps, batch, mesh, _signature(args))
+    key = (id(controller), make, n_ticks, substeps, batch, mesh, _signature(args))
     hit = _COMPILED.get(key)
     if hit is not None:
         return hit[0], 0.0
-    fn = episode_fn(controller, n_ticks, substeps)
+    fn = make(controller, n_ticks, substeps)
     kw = {}
     if batch is not None:
         fn = jax.vmap(fn, in_axes=(0, 0, 0, None, None))

@@ -5,7 +5,8 @@ as does any model with a free root joint and sites ``foot_FL``, ``foot_RL``, ``f
 ``foot_FR`` at its feet' centres. What the family holds: the robot with its point feet
 (:mod:`.model`), the pose task (:mod:`.tasks`: a trunk pose goal on the feet in contact,
 a foot unloaded, lifted to a target and put back), the defaults (:mod:`.defaults`), the
-closed loop on the C plant (:mod:`.episode`) and the schedule of a foot lifted and put
+closed loop on the C plant (:mod:`.episode`) and on the MJX plant, batched
+(:mod:`.mjx_episode`), and the schedule of a foot lifted and put
 back (:mod:`.lift`).
 
 Example::
@@ -24,6 +25,7 @@ from mppi_jax.robot import Robot
 from mppi_jax.robots.quadruped.defaults import default_config, make_controller
 from mppi_jax.robots.quadruped.episode import QuadrupedLog, pose_metrics, run_quadruped
 from mppi_jax.robots.quadruped.lift import Phase, lift_schedule, shift_for
+from mppi_jax.robots.quadruped.mjx_episode import run_quadruped_mjx, run_quadruped_mjx_batch
 from mppi_jax.robots.quadruped.model import (
     LEGS,
     feet_of,
@@ -56,6 +58,8 @@ __all__ = [
     "pose_task",
     "rpy_to_quat",
     "run_quadruped",
+    "run_quadruped_mjx",
+    "run_quadruped_mjx_batch",
     "shift_for",
     "trunk_pose",
     "trunk_velocity",
