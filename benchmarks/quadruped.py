@@ -1,4 +1,4 @@
-"""The quadruped on MuJoCo's C plant: trunk pose goals on four feet, and a foot lifted.
+"""The quadruped on MuJoCo's C plant (or MJX's): trunk pose goals on four feet, a foot lifted.
 
 Cases (the family's defaults, ``--seeds`` each):
 
@@ -15,7 +15,12 @@ the feet touches the floor and every tick is clean (:func:`pose_metrics`). A lif
 when, over the hold, the lifted foot stays 3 cm +- 1 cm up, the feet down carry > 0 N
 and slide < 2 mm, nothing else touches, and the foot is back down at the end.
 
-Usage: ``python benchmarks/quadruped.py [--seeds 0 1 2 3 4] [--cases ...] [--lift RR]``.
+With ``--plant mjx`` the pose cases run on the MJX plant instead, ``--batch`` episodes
+(cases x seeds) at once in one program (:func:`mppi_jax.robots.quadruped.run_quadruped_mjx_batch`);
+the lifts always run on the C plant (their schedule switches the contact set on the host).
+
+Usage: ``python benchmarks/quadruped.py [--seeds 0 1 2 3 4] [--cases ...] [--lift RR]
+[--plant c|mjx] [--batch 65]``.
 Writes a table (stdout and ``--out`` .md) and the JSON beside it (atomically).
 """
 
@@ -35,6 +40,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from mppi_jax.files import dumps, write_atomic  # noqa: E402
 from mppi_jax.robots import quadruped as qp  # noqa: E402
+from mppi_jax.sim.mjx_plant import stack_params  # noqa: E402
 
 POSES = {
     "stand": (0, 0, 0, 0, 0, 0),
@@ -51,6 +57,12 @@ POSES = {
     "yaw+": (0, 0, 0, 0, 0, 0.15),
     "yaw-": (0, 0, 0, 0, 0, -0.15),
 }
+
+
+def _say_compile(seconds):
+    print(
+        "compiling the batch ..." if seconds is None else f"compiled in {seconds:.1f} s", flush=True
+    )
 
 
 def lift_metrics(log, foot: int, phases, height: float = 0.03) -> dict:
@@ -93,6 +105,8 @@ def main(argv=None):
     p.add_argument("--hold", type=float, default=5.0, help="lift: time on three feet [s]")
     p.add_argument("--duration", type=float, default=4.0, help="pose cases [s]")
     p.add_argument("--samples", type=int, default=None)
+    p.add_argument("--plant", default="c", choices=("c", "mjx"), help="the pose cases' plant")
+    p.add_argument("--batch", type=int, default=65, help="mjx: episodes per program")
     p.add_argument("--out", default="benchmarks/results/quadruped/pose.md")
     a = p.parse_args(argv)
 
@@ -100,14 +114,30 @@ def main(argv=None):
     task = qp.pose_task(robot)
     ctrl = qp.make_controller(robot, task, num_samples=a.samples)
     rows = []
+    runs = []
     for name in a.cases:
         dx, dy, dz, r, pi, y = POSES[name]
         params = ctrl.make_params(goal=robot.q0[:3] + [dx, dy, dz], rpy=(r, pi, y))
-        for seed in a.seeds:
+        runs += [(name, seed, params) for seed in a.seeds]
+    if a.plant == "c":
+        for name, seed, params in runs:
             t0 = time.perf_counter()
             log = qp.run_quadruped(ctrl, params, duration=a.duration, key=jax.random.key(seed))
             m = qp.pose_metrics(log, settle=3.0)
             rows.append({"case": name, "seed": seed, "wall_s": time.perf_counter() - t0, **m})
+            print(json.dumps({k: rows[-1][k] for k in ("case", "seed", "success")}), flush=True)
+    for i in range(0, len(runs) if a.plant == "mjx" else 0, a.batch):
+        chunk = runs[i : i + a.batch]
+        batch = stack_params([p for _, _, p in chunk])
+        keys = jax.numpy.stack([jax.random.key(seed) for _, seed, _ in chunk])
+        t0 = time.perf_counter()
+        logs = qp.run_quadruped_mjx_batch(
+            ctrl, batch, keys, duration=a.duration, on_compile=_say_compile
+        )
+        wall = (time.perf_counter() - t0) / len(chunk)
+        for (name, seed, _), log in zip(chunk, logs):
+            m = qp.pose_metrics(log, settle=3.0)
+            rows.append({"case": name, "seed": seed, "wall_s": wall, **m})
             print(json.dumps({k: rows[-1][k] for k in ("case", "seed", "success")}), flush=True)
     for leg in a.lift:
         foot = qp.LEGS.index(leg)
@@ -128,7 +158,8 @@ def main(argv=None):
 
     machine = f"{platform.processor() or platform.machine()}, {jax.devices()[0].platform}"
     lines = [
-        f"# Quadruped on the MuJoCo C plant ({machine}; N = {ctrl.config.num_samples}, "
+        f"# Quadruped on the {'MJX' if a.plant == 'mjx' else 'MuJoCo C'} plant ({machine}; "
+        f"N = {ctrl.config.num_samples}, "
         f"T = {ctrl.config.horizon} x {ctrl.config.rollout_dt * 1e3:.0f} ms)",
         "",
         "| case | passed | final pos err [mm] (max) | final angle err [mrad] (max) | "

@@ -441,3 +441,70 @@ def test_mjx_plant_matches_the_c_plant(robot32, pose_controller):
     assert np.abs(logs[0].q[-1, 0] - logs[1].q[-1, 0]) > 1e-3  # the goals differ
     qp.run_quadruped_mjx_batch(ctrl, batch, keys, duration=0.25)
     assert mjx_plant.compile_count() == n
+
+
+@pytest.fixture(scope="module")
+def governor(robot32):
+    from mppi_jax.robots.quadruped.governor import make_governor
+
+    init, update = make_governor(robot32, qp.WEIGHTS["position"], qp.WEIGHTS["orientation"])
+    return init, jax.jit(update)
+
+
+def _govern(robot, governor, goal, rpy, ticks, contact=(1, 1, 1, 1)):
+    init, update = governor
+    dt = robot.dtype
+    q = jnp.asarray(robot.q0, dt)
+    params = qp.pose_task(robot).make_params(goal=goal, rpy=rpy, contact=contact)
+    state = init(q)
+    for _ in range(ticks):
+        args = (params.contact, params.limit_margin, params.com_margin)
+        load = params.fz_min / (robot.mj_model.body_mass.sum() * 9.81)
+        pose, state = update(state, params.goal_pos, params.goal_quat, q, *args, load, jnp.inf)
+    return np.asarray(pose, float), state, params
+
+
+@pytest.mark.parametrize("name", ["x+", "z-", "roll+", "pitch-", "yaw+"])
+def test_governor_passes_a_reachable_goal(robot32, governor, name):
+    """A goal the feet can hold is the reference at the first tick, exactly."""
+    dx, dy, dz, r, p, y = {
+        "x+": (0.03, 0, 0, 0, 0, 0),
+        "z-": (0, 0, -0.03, 0, 0, 0),
+        "roll+": (0, 0, 0, 0.15, 0, 0),
+        "pitch-": (0, 0, 0, 0, -0.15, 0),
+        "yaw+": (0, 0, 0, 0, 0, 0.15),
+    }[name]
+    pose, _, params = _govern(robot32, governor, robot32.q0[:3] + [dx, dy, dz], (r, p, y), 1)
+    np.testing.assert_allclose(pose[:3], np.asarray(params.goal_pos), atol=1e-6)
+    assert abs(abs(float(np.dot(pose[3:], np.asarray(params.goal_quat)))) - 1.0) < 1e-6
+
+
+@pytest.mark.parametrize("delta", [(0.3, 0, 0), (0, 0.3, 0), (0, 0, 0.15)])
+def test_governor_stops_an_unreachable_goal_at_the_holdable_edge(robot32, governor, delta):
+    """A goal out of reach: the reference moves toward it and stops where the feet can still
+    hold the trunk: the legs reach their feet inside their ranges, the static loads leave
+    every foot fz_min and com_margin to spare; 1 cm further toward the goal they do not."""
+    from mppi_jax.robots.quadruped.governor import IK_TOL
+
+    goal = robot32.q0[:3] + np.asarray(delta)
+    pose, state, params = _govern(robot32, governor, goal, None, 40)
+    gap = goal - pose[:3]
+    assert 0.01 < np.linalg.norm(gap) < np.linalg.norm(delta) - 0.02  # moved, stopped short
+    q = np.asarray(robot32.q0, float).copy()
+    q[:7] = pose
+    q[np.asarray(robot32.actuated_qpos)] = np.asarray(state.angles)
+    feet0 = np.asarray([p for p, _ in mj.contact_frame(robot32, jnp.asarray(robot32.q0))])
+    feet = np.asarray([p for p, _ in mj.contact_frame(robot32, jnp.asarray(q, robot32.dtype))])
+    assert np.max(np.linalg.norm(feet - feet0, axis=1)) < IK_TOL
+    lo, hi = robot32.dof_range[list(robot32.actuated_dofs)].T
+    th = np.asarray(state.angles)
+    assert np.all(th >= lo + 0.05 - 1e-6) and np.all(th <= hi - 0.05 + 1e-6)
+    # 1 cm further on, nothing holds it: the reference does not move there.
+    init, update = governor
+    further = pose.copy()
+    further[:3] += 0.01 * gap / np.linalg.norm(gap)
+    st = state._replace(pose=jnp.asarray(further, robot32.dtype))
+    load = params.fz_min / (robot32.mj_model.body_mass.sum() * 9.81)
+    args = (params.contact, params.limit_margin, params.com_margin, load, jnp.inf)
+    back, _ = update(st, params.goal_pos, params.goal_quat, jnp.asarray(robot32.q0), *args)
+    np.testing.assert_allclose(np.asarray(back), further, atol=1e-6)  # stays: none holdable

@@ -38,6 +38,8 @@ class QuadrupedLog(NamedTuple):
       position: the task's observed quantity (trunk position and rotation vector) ``(n, 6)``.
       goal: the task's goal position ``(n, 3)`` and orientation ``goal_quat`` ``(n, 4)``.
       goal_quat: see ``goal``.
+      reference: the pose the controller tracked, the goal after the reference governor
+        (position and quaternion) ``(n, 7)``.
       contact: the task's contact mask of the tick ``(n, 4)``.
       fz: each foot's normal force in the plant [N] ``(n, 4)``.
       foot: each foot site's world position ``(n, 4, 3)``.
@@ -56,6 +58,7 @@ class QuadrupedLog(NamedTuple):
     position: np.ndarray
     goal: np.ndarray
     goal_quat: np.ndarray
+    reference: np.ndarray
     contact: np.ndarray
     fz: np.ndarray
     foot: np.ndarray
@@ -180,6 +183,7 @@ def run_quadruped(
         "tau": np.zeros((n, robot.nu)),
         "goal": np.zeros((n, 3)),
         "goal_quat": np.zeros((n, 4)),
+        "reference": np.zeros((n, 7)),
         "contact": np.zeros((n, nf)),
         "fz": np.zeros((n, nf)),
         "foot": np.zeros((n, nf, 3)),
@@ -235,6 +239,7 @@ def run_quadruped(
         rows["q"][k], rows["qd"][k] = q, qd
         rows["goal"][k] = np.asarray(params.task.goal_pos, dtype=float)
         rows["goal_quat"][k] = np.asarray(params.task.goal_quat, dtype=float)
+        rows["reference"][k] = np.asarray(out.reference, dtype=float)
         rows["contact"][k] = np.asarray(params.task.contact, dtype=float)
         rows["fz"][k], rows["foot"][k] = fz, pos
         rows["other_contacts"][k] = other
@@ -252,7 +257,14 @@ def _angle(quat, goal) -> np.ndarray:
 
 
 def pose_metrics(
-    log: QuadrupedLog, params=None, *, pos_tol=0.01, angle_tol=0.02, slip_tol=0.002, settle=None
+    log: QuadrupedLog,
+    params=None,
+    *,
+    pos_tol=0.01,
+    angle_tol=0.02,
+    slip_tol=0.002,
+    settle=None,
+    track="goal",
 ) -> dict:
     """How an episode went: final errors, when they came within tolerance, slip, forces.
 
@@ -264,14 +276,25 @@ def pose_metrics(
       angle_tol: the orientation tolerance [rad] (0.02).
       slip_tol: the slip allowed [m].
       settle: the time [s] by which the pose must be within tolerance (None: at the end).
+      track: what the trunk must come within tolerance of: ``"goal"``, or ``"reference"``
+        (the governor's final reference: for a goal out of reach, the closest the feet
+        can hold).
 
     Returns:
       ``success`` (within tolerance at the end and from ``settle`` on, no slip beyond
       ``slip_tol``, every foot down carrying > 0 N, nothing but the feet touching, clean
-      ticks), and the numbers behind it.
+      ticks), and the numbers behind it; ``reference_gap`` and ``reference_angle_gap``:
+      how far the final reference stopped short of the goal [m], [rad].
+
+    Raises:
+      ValueError: on an unknown ``track``.
     """
-    pos_err = np.linalg.norm(log.q[:, 0:3] - log.goal, axis=1)
-    ang_err = _angle(log.q[:, 3:7], log.goal_quat)
+    if track not in ("goal", "reference"):
+        raise ValueError(f"track={track!r} must be 'goal' or 'reference'.")
+    ref = log.reference[-1]
+    target, target_quat = (log.goal, log.goal_quat) if track == "goal" else (ref[:3], ref[3:])
+    pos_err = np.linalg.norm(log.q[:, 0:3] - target, axis=-1)
+    ang_err = _angle(log.q[:, 3:7], np.broadcast_to(target_quat, log.goal_quat.shape))
     within = (pos_err < pos_tol) & (ang_err < angle_tol)
     since = None
     if within[-1]:
@@ -283,6 +306,8 @@ def pose_metrics(
     result = {
         "final_position_error": float(pos_err[-1]),
         "final_angle_error": float(ang_err[-1]),
+        "reference_gap": float(np.linalg.norm(ref[:3] - log.goal[-1])),
+        "reference_angle_gap": float(_angle(ref[3:], log.goal_quat[-1])),
         "within_since": since,
         "max_slip": float(log.slip.max()),
         "min_fz_down": float(fz_down.min()),

@@ -111,6 +111,7 @@ def quadruped_episode_fn(controller, n_ticks: int, substeps: int):
                 "q": q,
                 "qd": qd,
                 "tau": taus[0],
+                "reference": out.reference,
                 "fz": fz,
                 "foot": jnp.stack([d.site_xpos[s] for s in sites]),
                 "slip": jnp.linalg.norm(slid, axis=-1),

@@ -6,8 +6,10 @@ before a lift (``unload``) and where a lifted foot should go (``swing``). Changi
 between ticks compiles nothing. The cost of a rollout step, each term weighed by name:
 
 - ``position``, ``orientation``: the trunk's squared position error [m^2] and squared
-  SO(3) error (the rotation vector from the goal, :func:`.model.orientation_error`)
-  [rad^2]; again at the horizon's end;
+  SO(3) error (the rotation vector from the reference, :func:`.model.orientation_error`)
+  [rad^2]; again at the horizon's end. The reference is the goal moved by the reference
+  governor (:mod:`.governor`) to a pose the feet in contact can hold: the goal itself when
+  it is reachable;
 - ``velocity``, ``turn``: the trunk's world linear and angular velocity from goal-seeking
   ones, ``gain x error`` capped at ``max_speed`` [m/s] and ``max_turn`` [rad/s] (the
   approach the horizon can see; the errors alone barely move over 0.1 s);
@@ -31,8 +33,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from mppi_jax import costs
+from mppi_jax import costs, dynamics
 from mppi_jax.robot import Robot
+from mppi_jax.robots.quadruped.governor import make_governor
 from mppi_jax.robots.quadruped.model import (
     orientation_error,
     rpy_to_quat,
@@ -90,7 +93,10 @@ class PoseParams(NamedTuple):
       fz_min: the least normal force a foot down should carry [N].
       mu: the friction coefficient the controller assumes.
       zmp_margin: how far inside the feet's polygon the centre of pressure should stay [m].
-      limit_margin: how far inside their ranges the joints should stay [rad].
+      limit_margin: how far inside their ranges the joints should stay [rad] (the cost's
+        and the governor's).
+      com_margin: how far inside the feet's polygon the governor keeps the reference's
+        centre of mass [m].
       weights: one weight per term (:data:`WEIGHTS`).
     """
 
@@ -106,6 +112,7 @@ class PoseParams(NamedTuple):
     mu: jax.Array
     zmp_margin: jax.Array
     limit_margin: jax.Array
+    com_margin: jax.Array
     weights: dict
 
 
@@ -140,6 +147,11 @@ def pose_task(robot: Robot) -> Task:
     hi = robot.dof_range[list(robot.actuated_dofs), 1]
     n_feet = len(robot.contact_sites)
     p0, quat0 = robot.q0[0:3], robot.q0[3:7]
+    gravity = float(-robot.mj_model.opt.gravity[2])
+    z_com = float(np.asarray(dynamics.com_and_frames(robot, jnp.asarray(robot.q0, dtype))[0])[2])
+    init_governor, update_governor = make_governor(
+        robot, WEIGHTS["position"], WEIGHTS["orientation"]
+    )
 
     def make_params(
         *,
@@ -155,6 +167,7 @@ def pose_task(robot: Robot) -> Task:
         mu=0.6,
         zmp_margin=0.02,
         limit_margin=0.05,
+        com_margin=None,
         weights=None,
     ) -> PoseParams:
         g = p0 if goal is None else check_array("goal", goal, (3,), dtype, "a position (x, y, z)")
@@ -190,6 +203,13 @@ def pose_task(robot: Robot) -> Task:
             "zmp_margin": check_scalar("zmp_margin", zmp_margin, dtype),
             "limit_margin": check_scalar("limit_margin", limit_margin, dtype),
         }
+        if com_margin is None:
+            # Room for the centre of pressure: the cost's margin, plus what the approach's
+            # largest acceleration (gain x max_speed) moves it by (a table-cart bound).
+            com_margin = (
+                scalars["zmp_margin"] + z_com * scalars["gain"] * scalars["max_speed"] / gravity
+            )
+        scalars["com_margin"] = check_scalar("com_margin", com_margin, dtype)
         arr = {k: jnp.asarray(v, dtype) for k, v in scalars.items()}
         return PoseParams(
             goal_pos=jnp.asarray(g, dtype),
@@ -202,17 +222,27 @@ def pose_task(robot: Robot) -> Task:
         )
 
     def init(params, q):
-        return ()
+        return init_governor(q)
 
     def plan(params, state, x0, horizon):
-        row = jnp.concatenate([params.goal_pos, params.goal_quat])
-        return jnp.broadcast_to(row, (horizon.steps, row.shape[0])), state
+        pose, state = update_governor(
+            state,
+            params.goal_pos,
+            params.goal_quat,
+            x0.q,
+            params.contact,
+            params.limit_margin,
+            params.com_margin,
+            params.fz_min / weight,
+            jnp.inf,
+        )
+        return jnp.broadcast_to(pose, (horizon.steps, 7)), state
 
     def stage_cost(params, ref, s):
         p, quat = trunk_pose(s.x.q)
         v, w = trunk_velocity(s.x.q, s.x.qd)
-        e_p = p - params.goal_pos
-        e_r = orientation_error(quat, params.goal_quat)
+        e_p = p - ref[0:3]
+        e_r = orientation_error(quat, ref[3:7])
         v_star = _cap(-params.gain * e_p, params.max_speed)
         w_star = _cap(-params.gain * e_r, params.max_turn)
         f = s.dyn.wrench.reshape(n_feet, 3)
