@@ -10,7 +10,8 @@
 
 Both are timed in one process, interleaved call by call; the compile (first call) is timed
 apart. Usage: ``python benchmarks/bench_quadruped.py [--samples 32 64 128 256 512]
-[--horizons 10] [--linalg lapack|unrolled] [--steps 100] [--out benchmarks/results/quadruped/bench_cpu.json]``.
+[--horizons 10] [--linalg lapack|unrolled] [--steps 100]
+[--out benchmarks/results/quadruped/bench_cpu.json]``.
 """
 
 from __future__ import annotations
@@ -149,7 +150,10 @@ def main(argv=None):
     lines.append("|---|---|---|---|---|---|")
     for r in rows:
         c = f"{r['compile_s']:.1f}" if "compile_s" in r else ""
-        lines.append(f"| {r['impl']} | {r['N']} | {r['T']} | {r['median_ms']:.2f} | {r['p99_ms']:.2f} | {c} |")
+        lines.append(
+            f"| {r['impl']} | {r['N']} | {r['T']} | {r['median_ms']:.2f} | "
+            f"{r['p99_ms']:.2f} | {c} |"
+        )
     print("\n".join(lines))
     out = Path(a.out)
     out.parent.mkdir(parents=True, exist_ok=True)

@@ -5,6 +5,10 @@ Cases (the family's defaults, ``--seeds`` each):
 - ``stand``: the stance goal;
 - ``x+``, ``x-``, ``y+``, ``y-``, ``z+``, ``z-``: the trunk 3 cm along each axis;
 - ``roll+`` ... ``yaw-``: the trunk turned 0.15 rad about each axis;
+- ``z++``, ``x++``, ``y++``, ``roll++``: goals out of reach (15 cm up, 30 cm forward or
+  sideways, 0.8 rad of roll): the reference governor stops the reference where the feet
+  can still hold the trunk, and the case succeeds when the trunk comes within tolerance of
+  that final reference and holds it, with the same contact conditions;
 - ``lift <leg>`` (``--lift``): the trunk shifts over the other three feet, the foot is
   unloaded, lifted 3 cm for ``--hold`` s and put back
   (:func:`mppi_jax.robots.quadruped.lift_schedule`).
@@ -56,7 +60,18 @@ POSES = {
     "pitch-": (0, 0, 0, 0, -0.15, 0),
     "yaw+": (0, 0, 0, 0, 0, 0.15),
     "yaw-": (0, 0, 0, 0, 0, -0.15),
+    "z++": (0, 0, 0.15, 0, 0, 0),
+    "x++": (0.3, 0, 0, 0, 0, 0),
+    "y++": (0, 0.3, 0, 0, 0, 0),
+    "roll++": (0, 0, 0, 0.8, 0, 0),
 }
+#: The cases whose goal is out of reach: judged against the governor's final reference.
+UNREACHABLE = ("z++", "x++", "y++", "roll++")
+
+
+def _metrics(log, name):
+    track = "reference" if name in UNREACHABLE else "goal"
+    return qp.pose_metrics(log, settle=3.0, track=track)
 
 
 def _say_compile(seconds):
@@ -100,7 +115,12 @@ def lift_metrics(log, foot: int, phases, height: float = 0.03) -> dict:
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
-    p.add_argument("--cases", nargs="+", default=list(POSES), choices=list(POSES))
+    p.add_argument(
+        "--cases",
+        nargs="+",
+        default=[c for c in POSES if c not in UNREACHABLE],
+        choices=list(POSES),
+    )
     p.add_argument("--lift", nargs="*", default=[], choices=list(qp.LEGS))
     p.add_argument("--hold", type=float, default=5.0, help="lift: time on three feet [s]")
     p.add_argument("--duration", type=float, default=4.0, help="pose cases [s]")
@@ -123,7 +143,7 @@ def main(argv=None):
         for name, seed, params in runs:
             t0 = time.perf_counter()
             log = qp.run_quadruped(ctrl, params, duration=a.duration, key=jax.random.key(seed))
-            m = qp.pose_metrics(log, settle=3.0)
+            m = _metrics(log, name)
             rows.append({"case": name, "seed": seed, "wall_s": time.perf_counter() - t0, **m})
             print(json.dumps({k: rows[-1][k] for k in ("case", "seed", "success")}), flush=True)
     for i in range(0, len(runs) if a.plant == "mjx" else 0, a.batch):
@@ -136,7 +156,7 @@ def main(argv=None):
         )
         wall = (time.perf_counter() - t0) / len(chunk)
         for (name, seed, _), log in zip(chunk, logs):
-            m = qp.pose_metrics(log, settle=3.0)
+            m = _metrics(log, name)
             rows.append({"case": name, "seed": seed, "wall_s": wall, **m})
             print(json.dumps({k: rows[-1][k] for k in ("case", "seed", "success")}), flush=True)
     for leg in a.lift:
@@ -163,8 +183,9 @@ def main(argv=None):
         f"T = {ctrl.config.horizon} x {ctrl.config.rollout_dt * 1e3:.0f} ms)",
         "",
         "| case | passed | final pos err [mm] (max) | final angle err [mrad] (max) | "
-        "within since [s] (max) | max slip [mm] | min fz down [N] | tick median [ms] |",
-        "|---|---|---|---|---|---|---|---|",
+        "within since [s] (max) | max slip [mm] | min fz down [N] | tick median [ms] | "
+        "reference short of goal [mm, mrad] |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for name in [*a.cases, *[f"lift {leg}" for leg in a.lift]]:
         rs = [r for r in rows if r["case"] == name]
@@ -176,7 +197,7 @@ def main(argv=None):
                 f"{max(r['lift_max'] or 0 for r in rs) * 1e3:.1f} mm | | back down at "
                 f"{[r['back_down_at'] for r in rs]} | {max(r['max_slip'] for r in rs) * 1e3:.2f} | "
                 f"{min(r['min_fz_others'] for r in rs):.1f} | "
-                f"{np.median([r['tick_median_ms'] for r in rs]):.1f} |"
+                f"{np.median([r['tick_median_ms'] for r in rs]):.1f} | |"
             )
             continue
         since = [r["within_since"] for r in rs]
@@ -186,7 +207,9 @@ def main(argv=None):
             f"{'never' if None in since else f'{max(since):.2f}'} | "
             f"{max(r['max_slip'] for r in rs) * 1e3:.2f} | "
             f"{min(r['min_fz_down'] for r in rs):.1f} | "
-            f"{np.median([r['tick_median_ms'] for r in rs]):.1f} |"
+            f"{np.median([r['tick_median_ms'] for r in rs]):.1f} | "
+            f"{max(r['reference_gap'] for r in rs) * 1e3:.0f}, "
+            f"{max(r['reference_angle_gap'] for r in rs) * 1e3:.0f} |"
         )
     table = "\n".join(lines) + "\n"
     print(table)
