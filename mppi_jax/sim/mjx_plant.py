@@ -39,6 +39,9 @@ __all__ = [
     "run_mjx",
     "run_mjx_batch",
     "stack_params",
+    "batch_plant",
+    "contacts_of",
+    "contact_forces",
 ]
 
 try:  # MJX's contact force of one contact; not in its public namespace.
@@ -47,12 +50,13 @@ except ImportError:  # pragma: no cover - depends on the MJX version
     _contact_force = None
 
 
-def _contact(d: mjx.Data):
+def contacts_of(d: mjx.Data):
+    """The contacts of an MJX data (where this MJX version keeps them)."""
     impl = getattr(d, "_impl", None)
     return impl.contact if impl is not None and hasattr(impl, "contact") else d.contact
 
 
-def _contact_forces(m: mjx.Model, d: mjx.Data, ncon: int) -> jax.Array:
+def contact_forces(m: mjx.Model, d: mjx.Data, ncon: int) -> jax.Array:
     """World-frame contact forces ``(ncon, 3)`` (force of geom1 on geom2, along +normal)."""
     if _contact_force is None:  # pragma: no cover - depends on the MJX version
         raise RuntimeError(
@@ -65,7 +69,7 @@ def _contact_forces(m: mjx.Model, d: mjx.Data, ncon: int) -> jax.Array:
 def _measure(robot: Robot, foot_g, ground_g, d: mjx.Data, start_arr):
     """Per-step contact and foot quantities of an MJX data after ``mjx.step``."""
     m = robot.model
-    c = _contact(d)
+    c = contacts_of(d)
     ncon = int(c.dist.shape[0])
     dtype = d.qpos.dtype
     sid = int(robot.contact_sites[0])
@@ -84,7 +88,7 @@ def _measure(robot: Robot, foot_g, ground_g, d: mjx.Data, start_arr):
     gr2 = jnp.isin(g2, jnp.asarray(ground_g))
     sign = jnp.where(foot2 & gr1, 1.0, jnp.where(foot1 & gr2, -1.0, 0.0)).astype(dtype)
     active = (c.dist < c.includemargin) & (sign != 0)
-    f = _contact_forces(m, d, ncon) * (sign * active)[:, None]
+    f = contact_forces(m, d, ncon) * (sign * active)[:, None]
     fz = jnp.sum(f[:, 2])
     fx = jnp.sum(f[:, 0])
     zmp = jnp.where(fz > FZ_EPS, jnp.sum(c.pos[:, 0] * f[:, 2]) / jnp.maximum(fz, FZ_EPS), jnp.nan)
@@ -320,10 +324,20 @@ def run_mjx_batch(
     Raises:
       ValueError: if the batch sizes differ.
     """
+    B, plant = batch_plant(controller, params_batch, keys, plant)
+    return _run(controller, params_batch, plant, jnp.asarray(keys), q0, B, duration)
+
+
+def batch_plant(controller, params_batch, keys, plant=None):
+    """A batch's size ``B`` and its Eq 4 gains with the batch axis (one set repeated).
+
+    Raises:
+      ValueError: if ``keys`` and the parameters' batch axis differ in size.
+    """
     B = int(jax.tree.leaves(params_batch)[0].shape[0])
     if len(keys) != B:
-        raise ValueError(f"got {len(keys)} keys for a batch of {B} params.")
+        raise ValueError(f"got {len(keys)} keys for a batch of {B} parameter sets.")
     plant = make_plant_params(controller.robot) if plant is None else plant
     if np.ndim(plant.kp) == 1:
         plant = stack_params([plant] * B)
-    return _run(controller, params_batch, plant, jnp.asarray(keys), q0, B, duration)
+    return B, plant

@@ -24,14 +24,14 @@ from mujoco import mjx
 from mppi_jax.plant import PlantParams, eq4, make_plant_params, to_ctrl
 from mppi_jax.robots.quadruped.episode import DOWN_FZ, QuadrupedLog, foot_geoms, foot_radii
 from mppi_jax.sim.log import num_substeps, num_ticks
-from mppi_jax.sim.mjx_plant import _contact, _contact_forces, compiled_episode, stack_params
+from mppi_jax.sim.mjx_plant import batch_plant, compiled_episode, contact_forces, contacts_of
 
 __all__ = ["quadruped_episode_fn", "run_quadruped_mjx", "run_quadruped_mjx_batch"]
 
 
 def _foot_forces(robot, d: mjx.Data, feet, ground):
     """Per foot its normal force [N] and how many other floor contacts are active."""
-    c = _contact(d)
+    c = contacts_of(d)
     ncon = int(c.dist.shape[0])
     dtype = d.qpos.dtype
     if ncon == 0:
@@ -41,7 +41,7 @@ def _foot_forces(robot, d: mjx.Data, feet, ground):
     other_g = jnp.where(gr1, g2, g1)
     sign = jnp.where(gr1, 1.0, jnp.where(gr2, -1.0, 0.0)).astype(dtype)
     active = (c.dist < c.includemargin) & (sign != 0)
-    f = _contact_forces(robot.model, d, ncon)
+    f = contact_forces(robot.model, d, ncon)
     # The normal force on the foot: the contact force of geom1 on geom2 along the normal.
     fn = jnp.sum(f * c.frame[:, 0, :], axis=-1) * sign * active
     per_foot = jnp.stack([jnp.sum(jnp.where(jnp.isin(other_g, g), fn, 0.0)) for g in feet])
@@ -228,10 +228,5 @@ def run_quadruped_mjx_batch(
     Raises:
       ValueError: if the batch sizes differ, or on a bad duration or q0.
     """
-    B = int(jax.tree.leaves(params_batch)[0].shape[0])
-    if len(keys) != B:
-        raise ValueError(f"got {len(keys)} keys for a batch of {B} parameter sets.")
-    plant = make_plant_params(controller.robot) if plant is None else plant
-    if np.ndim(plant.kp) == 1:
-        plant = stack_params([plant] * B)
+    B, plant = batch_plant(controller, params_batch, keys, plant)
     return _run(controller, params_batch, plant, jnp.asarray(keys), q0, B, duration, on_compile)
