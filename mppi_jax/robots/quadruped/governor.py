@@ -121,8 +121,13 @@ def make_governor(robot: Robot, pos_weight: float, rot_weight: float):
         row_on = jnp.repeat(contact, 3)
 
         def gn(_, th):
-            r = (feet - _feet(pose, th)).reshape(-1) * row_on
-            J = jax.jacfwd(lambda a: _feet(pose, a).reshape(-1))(th) * row_on[:, None]
+            def flat(a):
+                f = _feet(pose, a).reshape(-1)
+                return f, f
+
+            J, f = jax.jacfwd(flat, has_aux=True)(th)
+            r = (feet.reshape(-1) - f) * row_on
+            J = J * row_on[:, None]
             JtJ = J.T @ J + jnp.diag(free + 1e-8)
             th = th + jnp.linalg.solve(JtJ, J.T @ r)
             return jnp.clip(th, lo.astype(dtype), hi.astype(dtype))

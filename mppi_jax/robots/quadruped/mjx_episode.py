@@ -44,9 +44,9 @@ def _foot_forces(robot, d: mjx.Data, feet, ground):
     f = contact_forces(robot.model, d, ncon)
     # The normal force on the foot: the contact force of geom1 on geom2 along the normal.
     fn = jnp.sum(f * c.frame[:, 0, :], axis=-1) * sign * active
-    per_foot = jnp.stack([jnp.sum(jnp.where(jnp.isin(other_g, g), fn, 0.0)) for g in feet])
-    on_foot = jnp.any(jnp.stack([jnp.isin(other_g, g) for g in feet]), axis=0)
-    return per_foot, jnp.sum(active & ~on_foot).astype(jnp.int32)
+    of_foot = jnp.stack([jnp.isin(other_g, g) for g in feet])  # (n_feet, ncon)
+    per_foot = jnp.sum(jnp.where(of_foot, fn, 0.0), axis=1)
+    return per_foot, jnp.sum(active & ~jnp.any(of_foot, axis=0)).astype(jnp.int32)
 
 
 def quadruped_episode_fn(controller, n_ticks: int, substeps: int):
