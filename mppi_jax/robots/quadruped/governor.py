@@ -26,8 +26,9 @@ The search per tick (a vmap over candidates, fixed shapes): the whole step to th
 its ``1/2 ... 1/16``, and each of the six pose coordinates' part of it alone (so that the
 reference slides along the set's edge toward the goal where the straight way is blocked).
 It takes the holdable candidate nearest the goal by the task's own position and
-orientation weights; with none, it stays. Jittable; nothing recompiles when the goal, the
-contact set or the margins change.
+orientation weights; with none, it stays. Once the reference is on the goal the search is
+skipped (a ``lax.cond``: a reachable goal costs the tick nothing after its first). Jittable;
+nothing recompiles when the goal, the contact set or the margins change.
 """
 
 from __future__ import annotations
@@ -52,6 +53,8 @@ IK_TOL = 1e-3
 IK_ITERS = 4
 #: Fractions of the step to the goal tried along the straight way each tick.
 FRACTIONS = (1.0, 0.5, 0.25, 0.125, 0.0625)
+#: How close to the goal [m + rad] the reference counts as on it (rounding of a full step).
+ON_GOAL = 1e-5
 #: Fraction of the step each pose coordinate alone is tried at.
 AXIS_FRACTION = 0.25
 
@@ -156,8 +159,6 @@ def make_governor(robot: Robot, pos_weight: float, rot_weight: float):
     def update(state, goal_pos, goal_quat, q, contact, limit_margin, com_margin, load, max_step):
         """One tick: the new reference pose and the new state."""
         dtype = q.dtype
-        _, frames = dynamics.com_and_frames(robot, q)
-        feet = jnp.stack([p for p, _ in frames])
         p0, r0 = state.pose[0:3], state.pose[3:7]
         # The step to the goal: position, and rotation vector in the world frame.
         step = jnp.concatenate([goal_pos - p0, orientation_error(goal_quat, r0)])
@@ -174,15 +175,24 @@ def make_governor(robot: Robot, pos_weight: float, rot_weight: float):
             e_r = orientation_error(pose[3:7], goal_quat)
             return pos_weight * jnp.sum((pose[0:3] - goal_pos) ** 2) + rot_weight * jnp.sum(e_r**2)
 
-        poses = jax.vmap(pose_of)(cand)
-        ok, angles = jax.vmap(
-            lambda p: holdable(p, state.angles, feet, contact, limit_margin, com_margin, load)
-        )(poses)
-        err = jnp.where(ok, jax.vmap(error)(poses), jnp.inf)
-        best = jnp.argmin(err)
-        move = ok[best] & (err[best] < error(state.pose))
-        pose = jnp.where(move, poses[best], state.pose)
-        th = jnp.where(move, angles[best], state.angles)
+        def search(_):
+            _, frames = dynamics.com_and_frames(robot, q)
+            feet = jnp.stack([p for p, _ in frames])
+            poses = jax.vmap(pose_of)(cand)
+            ok, angles = jax.vmap(
+                lambda p: holdable(p, state.angles, feet, contact, limit_margin, com_margin, load)
+            )(poses)
+            err = jnp.where(ok, jax.vmap(error)(poses), jnp.inf)
+            best = jnp.argmin(err)
+            move = ok[best] & (err[best] < error(state.pose))
+            return (
+                jnp.where(move, poses[best], state.pose),
+                jnp.where(move, angles[best], state.angles),
+            )
+
+        # The reference on the goal already (a reachable goal after its first tick): nothing
+        # to search, and the tick pays nothing for the governor.
+        pose, th = jax.lax.cond(n > ON_GOAL, search, lambda _: (state.pose, state.angles), None)
         return pose, GovernorState(pose=pose, angles=th)
 
     return init, update
