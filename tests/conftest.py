@@ -2,16 +2,23 @@
 
 Compiled programs are shared across the session through JAX's persistent compilation cache
 in a fresh temporary folder (removed at the end): the examples, the command line and the
-sweeps run in subprocesses of their own, and without it each would compile again what this
-process (or another subprocess) compiled already. Every session starts empty, so each
-program still compiles once per run.
+sweeps run in subprocesses of their own, and the suite runs on pytest-xdist's workers;
+without it each would compile again what another process compiled already. Every session
+starts empty, so each program still compiles once per run.
 """
 
 import os
 import shutil
 import tempfile
 
-_CACHE = tempfile.mkdtemp(prefix="mppi_jax_tests_xla_")
+# One folder for the run: the process that starts it makes it and removes it at the end;
+# pytest-xdist's workers (and every subprocess) inherit its name and share it, so that what
+# one compiled another finds.
+_CACHE = os.environ.get("MPPI_JAX_TESTS_XLA_CACHE")
+_OWNER = _CACHE is None
+if _OWNER:
+    _CACHE = tempfile.mkdtemp(prefix="mppi_jax_tests_xla_")
+    os.environ["MPPI_JAX_TESTS_XLA_CACHE"] = _CACHE
 os.environ["JAX_COMPILATION_CACHE_DIR"] = _CACHE  # read by this process and subprocesses
 os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"] = "0.2"
 
@@ -27,7 +34,8 @@ runtime.tune_cpu()
 
 
 def pytest_sessionfinish(session, exitstatus):
-    shutil.rmtree(_CACHE, ignore_errors=True)
+    if _OWNER:
+        shutil.rmtree(_CACHE, ignore_errors=True)
 
 
 MODELS = ("planar_leg", "planar_leg_free")
