@@ -42,7 +42,7 @@ import numpy as np
 from mppi_jax import contact as contact_lib
 from mppi_jax import dynamics
 from mppi_jax.dynamics.manifold import quat_exp, quat_mul
-from mppi_jax.robot import Robot
+from mppi_jax.robot import Robot, joint_chain
 from mppi_jax.robots.quadruped.model import orientation_error
 
 __all__ = ["GovernorState", "make_governor", "IK_TOL", "IK_ITERS", "FRACTIONS"]
@@ -74,16 +74,11 @@ class GovernorState(NamedTuple):
 def _leg_columns(robot: Robot) -> np.ndarray:
     """``(n_sites, n_act)`` 1 where an actuated joint moves the foot of a contact site."""
     m = robot.mj_model
-    act_dofs = list(robot.actuated_dofs)
-    out = np.zeros((len(robot.contact_sites), len(act_dofs)))
+    out = np.zeros((len(robot.contact_sites), len(robot.actuated_dofs)))
     for i, s in enumerate(robot.contact_sites):
-        b = int(m.site_bodyid[s])
-        chain = set()
-        while b > 0:
-            chain.add(b)
-            b = int(m.body_parentid[b])
-        for j, dof in enumerate(act_dofs):
-            out[i, j] = float(int(m.dof_bodyid[dof]) in chain)
+        chain = set(joint_chain(m, int(m.site_bodyid[s])))
+        for j, dof in enumerate(robot.actuated_dofs):
+            out[i, j] = float(int(m.dof_jntid[dof]) in chain)
     return out
 
 
