@@ -105,8 +105,15 @@ def zmp_smooth(distance: jax.Array, margin=0.0) -> jax.Array:
     return jnp.maximum(distance + margin, 0.0) / 0.01
 
 
-def capture_point(com: jax.Array, com_vel: jax.Array, ground_z, gravity=9.81) -> jax.Array:
+def capture_point(
+    com: jax.Array, com_vel: jax.Array, ground_z, gravity=9.81, omega=None
+) -> jax.Array:
     """Instantaneous capture point ``x + v / omega``, ``omega = sqrt(g / h)`` [m] (world x).
+
+    ``omega`` given (a nominal pendulum's, as the divergent component of motion is usually
+    defined) replaces ``sqrt(g / h)`` of the CoM's height ``h`` above ``ground_z``: with the
+    height's own, a sample that lets the centre of mass drop moves its capture point
+    towards it without braking anything.
 
     The divergent component of the linear inverted pendulum: while it lies over the support
     region the robot can still come to rest over its foot with the ZMP inside the sole. A
@@ -114,21 +121,22 @@ def capture_point(com: jax.Array, com_vel: jax.Array, ground_z, gravity=9.81) ->
     it sees the capture point leave the sole at once; penalising that is what keeps a free
     base from running past the toe or heel.
     """
-    h = jnp.maximum(com[2] - ground_z, 1e-3)
-    return com[0] + com_vel[0] / jnp.sqrt(gravity / h)
+    if omega is None:
+        omega = jnp.sqrt(gravity / jnp.maximum(com[2] - ground_z, 1e-3))
+    return com[0] + com_vel[0] / omega
 
 
-def capture_velocity_bounds(com, x_lo, x_hi, ground_z, gravity=9.81):
+def capture_velocity_bounds(com, x_lo, x_hi, ground_z, gravity=9.81, omega=None):
     """Bounds ``(lo, hi)`` on the horizontal velocity that keep the capture point inside.
 
     ``com_x + v / omega`` inside ``[x_lo, x_hi]`` (world x) for ``v`` in
     ``[omega (x_lo - com_x), omega (x_hi - com_x)]``: a goal-seeking velocity clipped to these
     asks for no motion once the centre of mass is at the edge of the (shrunk) support region,
     and for motion back when it is past it, instead of pulling the base on towards a goal
-    beyond it.
+    beyond it. ``omega`` as in :func:`capture_point`.
     """
-    h = jnp.maximum(com[2] - ground_z, 1e-3)
-    omega = jnp.sqrt(gravity / h)
+    if omega is None:
+        omega = jnp.sqrt(gravity / jnp.maximum(com[2] - ground_z, 1e-3))
     return omega * (x_lo - com[0]), omega * (x_hi - com[0])
 
 

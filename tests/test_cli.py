@@ -572,7 +572,9 @@ def test_weights_lists_every_name_with_the_models_default(model, capsys):
             assert " ".join(doc) == docs[name]
     free = model == "planar_leg_free"
     assert lines["capture"][0] == ("5000" if free else "1000")
-    assert lines["max_speed_x"][0] == ("0.025" if free else "inf")
+    assert lines["zmp_edge"][0] == ("50000" if free else "10000")  # 10 x capture
+    assert lines["pitch_rate"][0] == "62.5"  # pitch / pitch_gain**2
+    assert lines["max_speed_x"][0] == "inf"
     assert "sigma 0.015 0.05 0.05" in out if free else "sigma 0.05 0.05 0.05" in out
     assert f"T={6 if free else 5} steps of {20 if free else 5} ms" in out
     assert f"lambda {0.1 if free else 0.5}," in out and "governor on" in out

@@ -161,3 +161,28 @@ def test_support_region_errors():
     region = support_region_from_interval(-0.05, 0.15)
     np.testing.assert_array_equal(region.normals, [[-1.0], [1.0]])
     np.testing.assert_array_equal(region.offsets, [0.05, 0.15])
+
+
+def test_capture_point_with_a_nominal_pendulum():
+    """With ``omega`` given, the capture point is ``x + v / omega`` whatever the CoM's height
+    (a sample cannot pull it in by dropping the CoM); without, ``omega = sqrt(g / h)``."""
+    from mppi_jax import costs
+
+    v = jnp.array([0.3, 0.0, -0.5])
+    for h in (0.3, 0.6):
+        com = jnp.array([0.02, 0.0, h])
+        assert float(costs.capture_point(com, v, 0.0, omega=4.0)) == pytest.approx(0.095)
+        own = 0.02 + 0.3 / np.sqrt(9.81 / h)
+        assert float(costs.capture_point(com, v, 0.0)) == pytest.approx(own, rel=1e-6)
+        lo, hi = costs.capture_velocity_bounds(com, -0.05, 0.1, 0.0, omega=4.0)
+        assert (float(lo), float(hi)) == pytest.approx((-0.28, 0.32))
+
+
+def test_zmp_terms_inside_at_the_margin_and_beyond_the_edge():
+    """The smooth ZMP term: 0 inside the shrunk sole, 1 per cm beyond the margin; the edge
+    term (no margin) 1 per cm beyond the sole itself."""
+    from mppi_jax import costs
+
+    d = jnp.array([-0.02, -0.01, 0.0, 0.005])  # signed distance outside the sole [m]
+    np.testing.assert_allclose(costs.zmp_smooth(d, 0.01), [0.0, 0.0, 1.0, 1.5], atol=1e-6)
+    np.testing.assert_allclose(costs.zmp_smooth(d), [0.0, 0.0, 0.0, 0.5], atol=1e-6)

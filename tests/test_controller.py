@@ -2,6 +2,7 @@
 
 import jax
 import jax.numpy as jnp
+import mujoco
 import numpy as np
 import pytest
 
@@ -416,3 +417,21 @@ def test_goal_task_noise_scale_follows_what_is_left_to_do():
     assert s_off == 1.0
     # Less noise, a narrower spread of the sample costs (same key, same state).
     assert float(out_rest.cost_spread) < 0.5 * float(out_off.cost_spread)
+    # Nor more than the room the CoP has: the CoM 2.3 cm in from the heel after a push back
+    # (a logged state), a far goal: the scale is that room less the ZMP margin, over the
+    # length (CoM and sole from MuJoCo C).
+    q_back = np.array([-0.066, -0.045, -0.011, -0.716, 1.224, -0.497])
+    m = robot.mj_model
+    d = mujoco.MjData(m)
+    d.qpos[:] = q_back
+    mujoco.mj_kinematics(m, d)
+    com = np.sum(m.body_mass[:, None] * d.xipos, axis=0) / np.sum(m.body_mass)
+    site = int(robot.contact_sites[0])
+    along = d.site_xmat[site].reshape(3, 3)[0, 0] * (com[0] - d.site_xpos[site][0])
+    heel, toe = robot.sole
+    room = min(along - heel, toe - along) - settings["zmp_margin"]
+    assert 0.3 * length < room < length
+    q_b = jnp.asarray(q_back, jnp.float32)
+    params = ctrl.make_params(goal=stance + [0.1, 0.0])
+    out, _ = ctrl.step(params, ctrl.init(params, q_b, jax.random.key(0)), q_b, rest)
+    assert float(out.noise_scale) == pytest.approx(room / length, abs=1e-3)

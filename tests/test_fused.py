@@ -186,8 +186,8 @@ def rail():
     return mj.load_robot("planar_leg")
 
 
-def _ticks(robot, rollout, n=3, N=16, joint_stops="branch"):
-    task = planar_leg.goal_task(robot)
+def _ticks(robot, rollout, n=3, N=16, joint_stops="branch", governor=None):
+    task = planar_leg.goal_task(robot, governor=governor)
     c = planar_leg.make_controller(
         robot, task, rollout=rollout, num_samples=N, joint_stops=joint_stops
     )
@@ -213,10 +213,12 @@ def _same_ticks(a, b):
 def test_controller_fused_equals_scan_rail(rail):
     """Three ticks of the seed's controller: the same command to rounding either way (the
     joint stops always modelled: the larger of the step's two forms; both legs and the
-    branch on a GPU, below)."""
-    _same_ticks(
-        _ticks(rail, "scan", joint_stops="always"), _ticks(rail, "fused", joint_stops="always")
-    )
+    branch on a GPU, below). Without the reference governor: in Pallas's interpreter its
+    17 tracks are four fifths of the fused tick's first compile (100 s with, 22 s without,
+    on the 2-core development machine), and its fused form is checked by the lowering
+    below and against the scan on a GPU."""
+    kw = {"joint_stops": "always", "governor": False}
+    _same_ticks(_ticks(rail, "scan", **kw), _ticks(rail, "fused", **kw))
 
 
 @pytest.mark.parametrize("pack", [True, False])

@@ -230,7 +230,7 @@ def test_sigma_scales_the_models_per_joint_noise():
     np.testing.assert_allclose(params[0].sigma, [0.015, 0.05, 0.05], rtol=1e-6)
     np.testing.assert_allclose(params[1].sigma, [0.0075, 0.025, 0.025], rtol=1e-6)
     assert float(params[0].task.weights["capture"]) == 5000.0  # the free leg's own default
-    assert float(params[0].task.cost.max_speed_x) == pytest.approx(0.025)
+    assert float(params[0].task.weights["zmp_edge"]) == 50000.0  # 10 x the free leg's capture
     # None is the defaults too: the same configuration, the same key.
     assert sweep.grid(samples=[16], sigma=[None])[0].key() == sweep.grid(samples=[16])[0].key()
     # On the rail leg (0.05 on every joint) the scales 0.6 and 1 are 0.03 and 0.05.

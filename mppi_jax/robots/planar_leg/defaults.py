@@ -20,8 +20,13 @@ base the leg balances on its foot:
   the ankle's noise spans), down to ``noise_floor`` = 0.1 at rest (measured: the held base's
   wander scales with it, 0.5 mm over 60 s at 0.1);
 - MPPI's relative temperature is 0.1 (:data:`TEMPERATURE_FREE_BASE`), measured, not derived;
-- the hip's noise, the capture-point weight and the horizontal speed cap are the earlier
-  search's (``docs/tuning.md``), kept.
+- the balance terms are bounded by what the physics allows: the ZMP beyond the sole
+  itself is a constraint (``zmp_edge``), the capture point is the stance pendulum's, the
+  goal-seeking speed is bounded by the capture point (no speed cap), the noise by the
+  room the CoP has, and the torso's rate is weighed as its angle (so the hip strategy is
+  open to it);
+- the hip's noise and the capture-point weight are the earlier search's
+  (``docs/tuning.md``), kept.
 
 ``docs/robustness.md`` has what the stress catalogue measured before and after.
 """
@@ -90,8 +95,9 @@ WEIGHTS = {
     "velocity": 2.0e3,
     "accel": 500.0,
     "pitch": 1.0e3,
-    "pitch_rate": 1000.0,
+    "pitch_rate": 62.5,  # pitch / pitch_gain**2 (default_weights)
     "zmp": 1000.0,
+    "zmp_edge": 1.0e4,
     "capture": 1000.0,
     "unilateral": 1.0,
     "friction": 1.0e4,
@@ -109,6 +115,8 @@ WEIGHT_DOCS = {
     "pitch": "squared base pitch [1/rad^2]",
     "pitch_rate": "pitch rate from -pitch_gain * pitch [s^2/rad^2]",
     "zmp": "ZMP outside the sole shrunk by zmp_margin (the seed: 1000)",
+    "zmp_edge": "ZMP outside the sole itself, per cm: a contact force the ground cannot give "
+    "(10 x the capture term's weight; the smooth ZMP only)",
     "capture": "capture point outside the sole shrunk by capture_margin",
     "unilateral": "squared normal-force shortfall below fz_min [1/N^2]",
     "friction": "squared excess of |ft|/fz over mu",
@@ -204,23 +212,31 @@ def default_weights(robot: Robot) -> dict:
     """The default cost weights: :data:`WEIGHTS`, changed on a free-pitch base.
 
     There the capture-point weight is 5000: near the sole's edge braking needs the CoP
-    within the ZMP term's margin of the toe.
+    within the ZMP term's margin of the toe; and the pitch-rate term weighs its error, the
+    rate ``pitch_gain`` asks for, as the pitch term weighs the angle that rate corrects in
+    ``1 / pitch_gain``: ``pitch / pitch_gain**2`` (62.5 1/rad^2 s^2 with the defaults).
+    Heavier, it kept the torso from the hip strategy (its angular momentum, which brakes
+    the CoM beyond what the CoP can; ``docs/robustness.md``). The ZMP's edge term is 10
+    times the capture term's weight: a sample whose contact force the ground cannot give
+    ranks below one that only lets the capture point out.
     """
     w = dict(WEIGHTS)
     if planar_base(robot).free_pitch:
         w["capture"] = 5000.0
+        w["pitch_rate"] = w["pitch"] / SETTINGS["pitch_gain"] ** 2
+    w["zmp_edge"] = 10.0 * w["capture"]
     return w
 
 
 def default_settings(robot: Robot) -> dict:
-    """The default cost settings: :data:`SETTINGS`, changed on a free-pitch base.
+    """The default cost settings: :data:`SETTINGS`, with the model's ``noise_length``.
 
-    There the horizontal goal-seeking speed is capped at 0.025 m/s: the CoM comes to the
-    sole's edge slowly enough to be braked there.
+    (A free-pitch base's horizontal goal-seeking speed is bounded by the capture point, kept
+    ``capture_margin`` inside the sole, not by ``max_speed_x``: the cap of 0.025 m/s that an
+    earlier search had found made the return from a push take longer than 3 s,
+    ``docs/robustness.md``.)
     """
     s = dict(SETTINGS)
-    if planar_base(robot).free_pitch:
-        s["max_speed_x"] = 0.025
     s["noise_length"] = noise_length(robot)
     return s
 

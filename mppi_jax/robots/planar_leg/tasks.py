@@ -9,8 +9,10 @@ The cost of a rollout step (its terms by name; the weights in ``defaults.WEIGHTS
   on a free-pitch base also the torso pitch, its rate, and the centre of mass's horizontal
   acceleration asked to follow ``v*``;
 - balance and contact validity: the ZMP outside the sole (the poster's Eq 2, smooth or its
-  literal indicator), on a free-pitch base the capture point outside the sole, the normal
-  force below a floor, the friction cone, joint limits, the press of a joint on its stop;
+  literal indicator; the smooth one also with a steep part beyond the sole's own edge,
+  where the model's contact force is one the ground cannot give), on a free-pitch base
+  the capture point (of the stance's pendulum) outside the sole, the normal force below a
+  floor, the friction cone, joint limits, the press of a joint on its stop;
 - terminal: the tracking terms again at the horizon's end.
 
 A free-pitch base's goal-seeking velocity is also bounded so as not to carry the capture
@@ -34,6 +36,7 @@ import numpy as np
 from mppi_jax import costs
 from mppi_jax import linalg as la
 from mppi_jax.contact import support_interval, support_interval_distance
+from mppi_jax.dynamics import com_and_frames
 from mppi_jax.robot import Robot
 from mppi_jax.robots.planar_leg import defaults
 from mppi_jax.robots.planar_leg.base import PlanarBase, base_state, base_xz, planar_base
@@ -186,6 +189,9 @@ def leg_cost(robot: Robot, base: PlanarBase, *, zmp: str = "smooth", feedforward
     # Joint ranges per dof applied to q: hinges and slides only (nq == nv, planar_base checks).
     q_lo, q_hi = robot.dof_range[:, 0], robot.dof_range[:, 1]
     total_mass = float(np.sum(m.body_mass))
+    # The capture point's pendulum: the stance's (a nominal omega, not the CoM's height of
+    # the moment, which a sample could lower to pull its capture point in).
+    omega = float(defaults.pendulum(robot)[2]) if free else None
 
     def track_terms(params, ref, s):
         c = params.cost
@@ -200,7 +206,7 @@ def leg_cost(robot: Robot, base: PlanarBase, *, zmp: str = "smooth", feedforward
             e0 = p0[0] + R0[0, 0] * (heel + c.capture_margin)
             e1 = p0[0] + R0[0, 0] * (toe - c.capture_margin)
             v_lo, v_hi = costs.capture_velocity_bounds(
-                s.dyn.com, jnp.minimum(e0, e1), jnp.maximum(e0, e1), p0[2]
+                s.dyn.com, jnp.minimum(e0, e1), jnp.maximum(e0, e1), p0[2], omega=omega
             )
             if feedforward:
                 fb = costs.goal_velocity(
@@ -231,13 +237,17 @@ def leg_cost(robot: Robot, base: PlanarBase, *, zmp: str = "smooth", feedforward
         out = track_terms(params, ref, s)
         if free:
             p0, R0 = s.frames[0]
-            xi = costs.capture_point(s.dyn.com, s.dyn.com_vel, p0[2])
+            xi = costs.capture_point(s.dyn.com, s.dyn.com_vel, p0[2], omega=omega)
             xi_local = R0[0, 0] * (xi - p0[0])  # along the foot's x axis
             out["capture"] = costs.zmp_smooth(
                 support_interval_distance(robot, s.frames, xi_local), c.capture_margin
             )
         cq = s.contact
         out["zmp"] = zmp_term(cq.support_distance, c.zmp_margin)
+        if zmp == "smooth":
+            # Beyond the sole itself the model's contact force is one the ground cannot
+            # give (the plant's foot rolls): a constraint, not a preference.
+            out["zmp_edge"] = costs.zmp_smooth(cq.support_distance)
         out["unilateral"] = costs.unilateral(cq.normal_force, c.fz_min)
         out["friction"] = costs.friction_cone(cq.friction_ratio, c.mu)
         out["limits"] = costs.joint_limits(s.x.q, q_lo, q_hi, c.limit_margin)
@@ -393,7 +403,19 @@ def goal_task(
         # push moves the velocity, and the noise is whole again at once.
         c = params.cost
         p, v, _, _ = base_state(base, x0.q, x0.qd)
-        return noise_from_left(c, jnp.sqrt(la.small_sum(jnp.square(p + v / omega - ref[0]))))
+        left = jnp.sqrt(la.small_sum(jnp.square(p + v / omega - ref[0])))
+        if base.free_pitch:
+            # Nor more than the room the centre of pressure has: the CoM's ground point from
+            # the nearer edge of the sole shrunk by the ZMP margin (the noise spans a CoP
+            # shift of noise_length; with the CoM near an edge a whole noise would rank the
+            # samples by which of them its CoP scatter leaves on the sole).
+            com, frames = com_and_frames(robot, x0.q)
+            p0, R0 = frames[0]
+            lo, hi = support_interval(robot, frames)
+            s = R0[0, 0] * (com[0] - p0[0])
+            room = jnp.minimum(s - lo, hi - s) - c.zmp_margin
+            left = jnp.minimum(left, jnp.maximum(room, 0.0))
+        return noise_from_left(c, left)
 
     return Task(
         name="goal" + ("+governor" if gov is not None else ""),
