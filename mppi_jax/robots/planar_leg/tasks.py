@@ -411,10 +411,8 @@ def goal_task(
             # samples by which of them its CoP scatter leaves on the sole).
             com, frames = com_and_frames(robot, x0.q)
             p0, R0 = frames[0]
-            lo, hi = support_interval(robot, frames)
-            s = R0[0, 0] * (com[0] - p0[0])
-            room = jnp.minimum(s - lo, hi - s) - c.zmp_margin
-            left = jnp.minimum(left, jnp.maximum(room, 0.0))
+            inside = -support_interval_distance(robot, frames, R0[0, 0] * (com[0] - p0[0]))
+            left = jnp.minimum(left, jnp.maximum(inside - c.zmp_margin, 0.0))
         return noise_from_left(c, left)
 
     return Task(
