@@ -1,9 +1,12 @@
-"""The balance stress catalogue (:mod:`mppi_jax.stress`) on MuJoCo's C plant: table, JSON, plots.
+"""The balance stress catalogue (:mod:`mppi_jax.stress`): table, JSON, plots.
 
 For each model and preset one controller is compiled; every case of the catalogue runs at
 every seed (pushes by bisection). Each finished episode is appended to the JSON file at once
 (written atomically: an interrupted run keeps every case it finished, and ``--resume`` skips
-them).
+them). ``--plant c`` (the default) runs every episode on MuJoCo's C plant; ``--plant mjx``
+runs the holds, rings, long hold and pushes in batches on the MJX plant
+(:mod:`mppi_jax.stress_mjx`; pushes by a batched 7-point search of the bisection's
+resolution) and the rest on the C plant: the choice for a GPU.
 
 Usage (not part of the test suite; about 3 minutes of a 2-core CPU per model, preset and seed
 for the quick catalogue)::
@@ -11,6 +14,7 @@ for the quick catalogue)::
     python benchmarks/robustness.py --quick --seeds 3                    # both legs, both presets
     python benchmarks/robustness.py --models planar_leg_free --seeds 10  # the full catalogue
     python benchmarks/robustness.py --set rollout_dt=0.02 --label long   # a controller variant
+    python benchmarks/robustness.py --plant mjx --batch 256 --seeds 10   # batches on a GPU
     python benchmarks/robustness.py --report out/robustness.json         # table + figures only
 
 Output (``--out``, default ``out/robustness``): ``<label>.json`` (one row per episode or
@@ -76,6 +80,7 @@ def run(args) -> Path:
         "governor": args.governor,
         "sigma_scale": args.sigma_scale,
         "samples": args.samples,
+        "plant": args.plant,
         "quick": args.quick,
         "started": time.strftime("%Y-%m-%d %H:%M:%S"),
     }
@@ -106,22 +111,41 @@ def run(args) -> Path:
                 **overrides,
             )
             todo = [(c, s) for c in list(cases) + list(pushes) for s in range(args.seeds)]
-            for c, seed in todo:
-                if (setup.robot.name, preset, c.name, seed) in done:
-                    continue
-                if isinstance(c, stress.PushCase):
-                    row = stress.run_push(setup, c, seed)
-                    msg = f"impulse {row['impulse']:.2f} N s ({row['fraction']:.0%} of bound)"
-                else:
-                    row = stress.run_case(setup, c, seed)
-                    msg = "ok" if row["success"] else row["reason"]
+            todo = [(c, s) for c, s in todo if (setup.robot.name, preset, c.name, s) not in done]
+
+            def keep(row):
                 doc["rows"].append(row)
                 write_atomic(path, dumps(doc, indent=1))
+                if row["group"] == "push":
+                    msg = f"impulse {row['impulse']:.2f} N s ({row['fraction']:.0%} of bound)"
+                else:
+                    msg = "ok" if row["success"] else row["reason"]
                 print(
-                    f"{model:16s} {preset:8s} {c.name:24s} seed {seed}: {msg}  "
-                    f"[{row['wall_s']:.1f} s]",
+                    f"{row['robot']:16s} {row['preset']:8s} {row['case']:24s} "
+                    f"seed {row['seed']}: {msg}  "
+                    f"[{row['plant']} {row['wall_s']:.1f} s]",
                     flush=True,
                 )
+
+            if args.plant == "mjx":
+                from mppi_jax import stress_mjx
+
+                batched = [(c, s) for c, s in todo if stress_mjx.mjx_ready(c)]
+                todo = [(c, s) for c, s in todo if not stress_mjx.mjx_ready(c)]
+                if todo:
+                    print(f"{len(todo)} episodes need the C plant (model error, sensing, goals).")
+                plain = [(c, s) for c, s in batched if not isinstance(c, stress.PushCase)]
+                stress_mjx.run_cases_mjx(setup, plain, batch=args.batch, on_row=keep)
+                for pc in pushes:
+                    seeds = [s for c, s in batched if c is pc]
+                    if seeds:
+                        for row in stress_mjx.run_pushes_mjx(setup, pc, seeds, batch=args.batch):
+                            keep(row)
+            for c, seed in todo:
+                if isinstance(c, stress.PushCase):
+                    keep(stress.run_push(setup, c, seed))
+                else:
+                    keep(stress.run_case(setup, c, seed))
     return path
 
 
@@ -295,6 +319,14 @@ def main(argv=None) -> int:
     ap.add_argument("--presets", nargs="+", default=list(stress.PRESETS), choices=stress.PRESETS)
     ap.add_argument("--seeds", type=int, default=3, help="seeds 0..K-1 per case (default 3)")
     ap.add_argument("--samples", type=int, default=100, help="MPPI samples N (default 100)")
+    ap.add_argument(
+        "--plant",
+        choices=("c", "mjx"),
+        default="c",
+        help="c: MuJoCo's C plant, episode by episode (default); mjx: the cases without "
+        "model error, sensing or goal changes in batches on the MJX plant",
+    )
+    ap.add_argument("--batch", type=int, default=64, help="MJX episodes per batch (default 64)")
     ap.add_argument("--quick", action="store_true", help="fewer rings and model errors")
     ap.add_argument("--groups", help="only these groups: hold,rings,model,sensing,goals,drift,push")
     ap.add_argument("--set", action="append", help="FIELD=VALUE of ControllerConfig (repeat)")
@@ -314,6 +346,8 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     if args.seeds < 1:
         raise SystemExit(f"--seeds {args.seeds}: give at least 1.")
+    if args.batch < 1:
+        raise SystemExit(f"--batch {args.batch}: give at least 1.")
     if args.compare:
         docs = {}
         for item in args.compare:

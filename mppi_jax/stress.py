@@ -54,6 +54,10 @@ __all__ = [
     "catalogue",
     "make_setup",
     "judge",
+    "case_row",
+    "push_episode",
+    "push_row",
+    "push_bound",
     "run_case",
     "run_push",
 ]
@@ -380,12 +384,37 @@ def _goal_hook(setup: Setup, params, goals: Iterable, dt: float) -> Callable | N
     return on_tick
 
 
+def case_row(setup: Setup, case: Case, seed: int, log, wall_s: float, plant: str = "c") -> dict:
+    """The catalogue's row of one finished episode of ``case`` (judged by :func:`judge`)."""
+    final_goal = case.goals[-1][1] if case.goals else case.goal
+    res = judge(
+        log,
+        setup,
+        setup.stance + np.asarray(final_goal),
+        case.criterion,
+        tol=case.tol,
+        reach_time=case.reach_time,
+        t0=case.t0,
+    )
+    return {
+        "robot": setup.robot.name,
+        "preset": setup.preset,
+        "case": case.name,
+        "group": case.group,
+        "seed": seed,
+        "plant": plant,
+        "goal": list(map(float, setup.stance + np.asarray(final_goal))),
+        "offset": list(map(float, final_goal)),
+        **res,
+        "wall_s": wall_s,
+    }
+
+
 def run_case(setup: Setup, case: Case, seed: int = 0) -> dict:
     """One case's episode at ``seed`` (the controller's PRNG key, the sensing noise's)."""
     robot, ctl = setup.robot, setup.controller
     dt = float(ctl.config.dt)
     params = setup.params(case.goal)
-    final_goal = case.goals[-1][1] if case.goals else case.goal
     plant_m = None if case.error is None else disturb.plant_model(robot, case.error)
     sense = None
     if case.sensing is not None:
@@ -404,25 +433,38 @@ def run_case(setup: Setup, case: Case, seed: int = 0) -> dict:
         plant_model=plant_m,
         sense=sense,
     )
-    res = judge(
-        log,
-        setup,
-        setup.stance + np.asarray(final_goal),
-        case.criterion,
-        tol=case.tol,
-        reach_time=case.reach_time,
-        t0=case.t0,
+    return case_row(setup, case, seed, log, time.perf_counter() - t0)
+
+
+def push_episode(pc: PushCase, impulse: float) -> Case:
+    """The episode of ``pc`` with a push of ``impulse`` [N s]: recovered if it reaches."""
+    return Case(
+        pc.name,
+        "push",
+        pc.goal,
+        pc.time + pc.recover,
+        "reach",
+        pushes=(disturb.Push(pc.time, (pc.direction * impulse, 0.0), pc.duration),),
+        reach_time=pc.time + pc.recover,
     )
+
+
+def push_row(setup: Setup, pc: PushCase, seed: int, search: dict, bound: float, **extra) -> dict:
+    """The catalogue's row of a finished push search.
+
+    ``search`` holds ``impulse`` (the largest recovered [N s]), ``failed_at`` (the least
+    failed, ``None`` if capped), ``failure`` (its reason) and ``capped``.
+    """
     return {
-        "robot": robot.name,
+        "robot": setup.robot.name,
         "preset": setup.preset,
-        "case": case.name,
-        "group": case.group,
+        "case": pc.name,
+        "group": "push",
         "seed": seed,
-        "goal": list(map(float, setup.stance + np.asarray(final_goal))),
-        "offset": list(map(float, final_goal)),
-        **res,
-        "wall_s": time.perf_counter() - t0,
+        **search,
+        "ankle_bound": bound,
+        "fraction": search["impulse"] / bound if bound > 0 else math.nan,
+        **extra,
     }
 
 
@@ -433,28 +475,23 @@ def _push_q(setup: Setup, pc: PushCase, seed: int) -> np.ndarray:
     return np.asarray(log.q[-1], float)
 
 
+def push_bound(setup: Setup, pc: PushCase, seed: int) -> float:
+    """The ankle-strategy bound [N s] along the push's direction at its time and seed."""
+    fwd, back = ankle_bound(setup.robot, _push_q(setup, pc, seed))
+    return fwd if pc.direction > 0 else back
+
+
 def run_push(setup: Setup, pc: PushCase, seed: int = 0, hi: float | None = None) -> dict:
     """The bisection of one push case at ``seed``: the largest recovered impulse [N s].
 
     The bracket starts at ``[0, 1.5 x the ankle bound]`` (``hi`` overrides the top); if the
     top is recovered it is reported as a lower bound (``capped``).
     """
-    q = _push_q(setup, pc, seed)
-    fwd, back = ankle_bound(setup.robot, q)
-    bound = fwd if pc.direction > 0 else back
+    bound = push_bound(setup, pc, seed)
     top = 1.5 * bound if hi is None else float(hi)
 
     def ok(j: float) -> tuple[bool, str]:
-        case = Case(
-            pc.name,
-            "push",
-            pc.goal,
-            pc.time + pc.recover,
-            "reach",
-            pushes=(disturb.Push(pc.time, (pc.direction * j, 0.0), pc.duration),),
-            reach_time=pc.time + pc.recover,
-        )
-        r = run_case(setup, case, seed)  # sound throughout, within REACH_TOL at the end
+        r = run_case(setup, push_episode(pc, j), seed)  # sound throughout, within REACH_TOL
         return r["success"], r["reason"]
 
     t0 = time.perf_counter()
@@ -472,17 +509,10 @@ def run_push(setup: Setup, pc: PushCase, seed: int = 0, hi: float | None = None)
                 lo = mid
             else:
                 hi_, why = mid, r
-    return {
-        "robot": setup.robot.name,
-        "preset": setup.preset,
-        "case": pc.name,
-        "group": "push",
-        "seed": seed,
+    search = {
         "impulse": lo,
         "failed_at": None if capped else hi_,
         "failure": why,
         "capped": capped,
-        "ankle_bound": bound,
-        "fraction": lo / bound if bound > 0 else math.nan,
-        "wall_s": time.perf_counter() - t0,
     }
+    return push_row(setup, pc, seed, search, bound, plant="c", wall_s=time.perf_counter() - t0)

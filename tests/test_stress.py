@@ -196,3 +196,73 @@ def test_catalogue_names_are_unique():
         assert len(names) == len(set(names))
     with pytest.raises(ValueError, match="preset"):
         stress.make_setup("planar_leg", "tuned")
+
+
+@pytest.mark.slow
+def test_mjx_batch_matches_the_c_plant_under_a_push(rail):
+    """A pushed and an unpushed episode in one MJX batch against the C plant's (same key):
+    the base within 1e-5 m of the C plant's, the push visible, the rows judged alike."""
+    from mppi_jax import stress_mjx
+
+    push = disturb.Push(0.05, (4.0, 0.0), 0.02)
+    hold = stress.Case("hold", "hold", (0.0, 0.0), 0.3, "reach", reach_time=0.3)
+    jobs = [(hold._replace(pushes=(push,)), 0), (hold, 0)]
+    got = {}
+    for i, log, wall in stress_mjx._episodes(rail, jobs, batch=2):
+        got[i] = log
+        assert wall > 0
+    dt = float(rail.controller.config.dt)
+    params = rail.params(hold.goal)
+    for i, pushes in ((0, [push]), (1, [])):
+        hook = disturb.push_on_tick(rail.robot, pushes, dt) if pushes else None
+        ref = sim.run_mujoco(rail.controller, params, duration=0.3, on_tick=hook)
+        np.testing.assert_allclose(got[i].position, ref.position, atol=1e-5)
+        np.testing.assert_allclose(got[i].normal_force, ref.normal_force, rtol=1e-3, atol=1e-2)
+    moved = np.abs(got[0].position[:, 0] - got[1].position[:, 0]).max()
+    assert moved > 1e-4, moved
+    rows = stress_mjx.run_cases_mjx(rail, jobs, batch=2)  # the compiled program again
+    assert [r["plant"] for r in rows] == ["mjx", "mjx"]
+    assert rows[1]["success"] and rows[1]["final_error"] < 5e-3, rows[1]
+    with pytest.raises(ValueError, match="needs the C plant"):
+        stress_mjx.run_cases_mjx(rail, [(hold._replace(sensing=disturb.Sensing(delay=1)), 0)])
+
+
+def test_mjx_push_search_reaches_the_bisections_resolution(rail, monkeypatch):
+    """The batched k-ary push search, its episodes replaced by a threshold per seed: two
+    rounds of 7 points bracket the threshold to 1/64 of the top, and a seed that recovers
+    at the top is capped."""
+    from mppi_jax import stress_mjx
+
+    bound = 10.0
+    threshold = {0: 3.3, 1: 11.9, 2: 99.0, 3: 0.1}  # seed 2 above the top (15 N s)
+    monkeypatch.setattr(stress, "push_bound", lambda setup, pc, seed: bound)
+    calls = []
+
+    def episodes(setup, jobs, batch, fixed=False):
+        assert fixed  # every round the same program
+        calls.append(len(jobs))
+        for i in range(len(jobs)):
+            yield i, jobs[i], 0.0
+
+    def case_row(setup, case, seed, job, wall, plant="c"):
+        j = abs(case.pushes[0].impulse[0])
+        ok = j < threshold[seed]
+        return {"success": ok, "reason": "" if ok else f"fell at {j}"}
+
+    monkeypatch.setattr(stress_mjx, "_episodes", episodes)
+    monkeypatch.setattr(stress, "case_row", case_row)
+    pc = stress.PushCase("push", "hold", -1.0, 1.0, (0.0, 0.0))
+    rows = stress_mjx.run_pushes_mjx(rail, pc, list(threshold))
+    assert calls == [8 * 4, 7 * 3]  # the capped seed skips the second round
+    top = 1.5 * bound
+    for r in rows:
+        thr = threshold[r["seed"]]
+        if thr > top:
+            assert r["capped"] and r["impulse"] == top and r["failed_at"] is None
+            continue
+        assert not r["capped"] and r["impulse"] < thr <= r["failed_at"], r
+        assert r["failed_at"] - r["impulse"] == pytest.approx(top / 64)
+        assert r["failure"] == f"fell at {r['failed_at']}" and r["plant"] == "mjx"
+        assert r["fraction"] == pytest.approx(r["impulse"] / bound)
+    with pytest.raises(ValueError, match="points"):
+        stress_mjx.run_pushes_mjx(rail, pc, [0], points=0)

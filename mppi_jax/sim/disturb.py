@@ -27,6 +27,7 @@ from mppi_jax.robot import Robot
 
 __all__ = [
     "Push",
+    "push_plan",
     "push_on_tick",
     "chain_on_tick",
     "ModelError",
@@ -60,12 +61,11 @@ class Push(NamedTuple):
     body: str | None = None
 
 
-def push_on_tick(robot: Robot, pushes, dt: float) -> Callable:
-    """An ``on_tick`` for :func:`mppi_jax.sim.run_mujoco` that applies ``pushes``.
+def push_plan(robot: Robot, pushes, dt: float) -> list[tuple[int, int, int, np.ndarray]]:
+    """Each push as ``(first tick, end tick, body id, world force (3,))``, validated.
 
-    After tick ``k`` it sets ``xfrc_applied`` for tick ``k + 1``: the force ``impulse /
-    (ticks x dt)`` on every tick of a push's window, zero outside it (so the total impulse is
-    exactly ``impulse`` whatever the rounding of the window).
+    The force acts on ticks ``first <= k < end``: ``impulse / (ticks x dt)`` (so the total
+    impulse is exactly ``impulse`` whatever the rounding of the window).
 
     Raises:
       ValueError: on a push before the second tick, a non-finite impulse, a non-positive
@@ -92,7 +92,20 @@ def push_on_tick(robot: Robot, pushes, dt: float) -> Callable:
             body = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, p.body)
             if body < 0:
                 raise ValueError(f"Push.body={p.body!r}: the model has no such body.")
-        plan.append((k0, k0 + ticks, body, imp / (ticks * dt)))
+        plan.append((k0, k0 + ticks, int(body), imp / (ticks * dt)))
+    return plan
+
+
+def push_on_tick(robot: Robot, pushes, dt: float) -> Callable:
+    """An ``on_tick`` for :func:`mppi_jax.sim.run_mujoco` that applies ``pushes``.
+
+    After tick ``k`` it sets ``xfrc_applied`` for tick ``k + 1``: each push's force
+    (:func:`push_plan`) on every tick of its window, zero outside it.
+
+    Raises:
+      ValueError: as :func:`push_plan`.
+    """
+    plan = push_plan(robot, pushes, dt)
 
     def on_tick(k, data, out, state, row):
         data.xfrc_applied[:] = 0.0

@@ -13,6 +13,7 @@ and device layout.
 from __future__ import annotations
 
 import time
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -21,6 +22,7 @@ from mujoco import mjx
 
 from mppi_jax.plant import PlantParams, eq4, make_plant_params, to_ctrl
 from mppi_jax.robot import Robot
+from mppi_jax.sim import disturb
 from mppi_jax.sim.log import (
     FZ_EPS,
     EpisodeLog,
@@ -33,6 +35,8 @@ from mppi_jax.sim.log import (
 )
 
 __all__ = [
+    "Pushes",
+    "push_arrays",
     "episode_fn",
     "compiled_episode",
     "compile_count",
@@ -95,11 +99,53 @@ def _measure(robot: Robot, foot_g, ground_g, d: mjx.Data, start_arr):
     return fz, fx, zmp, jnp.sum(active).astype(jnp.int32), slip, lift
 
 
+class Pushes(NamedTuple):
+    """Pushes of an MJX episode as arrays (``P`` pushes; a batch adds a leading axis).
+
+    Attributes:
+      first, end: the ticks ``first <= k < end`` on which each push's force acts ``(P,)``.
+      body: the pushed body's id ``(P,)``.
+      force: the world force [N] on the body's centre of mass ``(P, 3)``.
+    """
+
+    first: np.ndarray
+    end: np.ndarray
+    body: np.ndarray
+    force: np.ndarray
+
+
+def push_arrays(robot: Robot, pushes: list, dt: float) -> Pushes:
+    """A batch's :class:`Pushes`: one list of :class:`mppi_jax.sim.disturb.Push` es per episode.
+
+    ``B`` lists; the shorter ones are padded with pushes of no force.
+
+    Raises:
+      ValueError: as :func:`mppi_jax.sim.disturb.push_plan`, or for an empty batch.
+    """
+    if not pushes:
+        raise ValueError("push_arrays needs one list of pushes per episode (got none).")
+    plans = [disturb.push_plan(robot, p, dt) for p in pushes]
+    P = max(1, max(len(p) for p in plans))
+    out = Pushes(
+        np.zeros((len(plans), P), np.int32),
+        np.zeros((len(plans), P), np.int32),
+        np.zeros((len(plans), P), np.int32),
+        np.zeros((len(plans), P, 3)),
+    )
+    for i, plan in enumerate(plans):
+        for j, (k0, k1, body, force) in enumerate(plan):
+            out.first[i, j], out.end[i, j], out.body[i, j] = k0, k1, body
+            out.force[i, j] = force
+    return out
+
+
 def episode_fn(controller, n_ticks: int, substeps: int):
-    """The (un-jitted) episode ``(params, plant, key, q0, start) -> {field: (n, ...)}``.
+    """The (un-jitted) episode ``(params, plant, key, q0, start[, push]) -> {field: (n, ...)}``.
 
     ``start`` is :meth:`mppi_jax.sim.log.Start.array`'s; the controller's state is
-    initialised inside (``controller.init`` at ``q0`` with ``key``). The dict has the
+    initialised inside (``controller.init`` at ``q0`` with ``key``). ``push`` (optional,
+    :class:`Pushes`) sets ``xfrc_applied`` tick by tick, as
+    :func:`mppi_jax.sim.disturb.push_on_tick` does on the C plant. The dict has the
     per-tick fields of :class:`EpisodeLog` that the plant and the controller produce.
     """
     robot = controller.robot
@@ -107,7 +153,17 @@ def episode_fn(controller, n_ticks: int, substeps: int):
     foot_g, ground_g = contact_geoms(robot)
     dtype = robot.dtype
 
-    def episode(params, plant: PlantParams, key, q0, start_arr):
+    nbody = int(model.nbody)
+
+    def applied(push, k):
+        """``xfrc_applied`` of tick ``k``: the pushes whose window holds it."""
+        x = jnp.zeros((nbody, 6), dtype)
+        if push is None:
+            return x
+        on = ((push.first <= k) & (k < push.end)).astype(dtype)
+        return x.at[push.body, :3].add(push.force.astype(dtype) * on[:, None])
+
+    def episode(params, plant: PlantParams, key, q0, start_arr, push=None):
         q0 = q0.astype(dtype)
         cstate = controller.init(params, q0, key)
         plant = PlantParams(jnp.asarray(plant.kp, dtype), jnp.asarray(plant.kd, dtype))
@@ -115,10 +171,11 @@ def episode_fn(controller, n_ticks: int, substeps: int):
             qpos=q0, qvel=jnp.zeros(robot.nv, dtype), ctrl=jnp.zeros(robot.nu, dtype)
         )
 
-        def tick(carry, _):
+        def tick(carry, k):
             d, cs, last_tau = carry
             q, qd = d.qpos, d.qvel
             out, cs = controller.step(params, cs, q, qd)
+            d = d.replace(xfrc_applied=applied(push, k))
 
             def substep(c2, _):
                 d, last, ok = c2
@@ -154,7 +211,7 @@ def episode_fn(controller, n_ticks: int, substeps: int):
             return (d, cs, last_tau), row
 
         carry0 = (d0, cstate, jnp.zeros(robot.nu, dtype))
-        _, rows = jax.lax.scan(tick, carry0, None, length=n_ticks)
+        _, rows = jax.lax.scan(tick, carry0, jnp.arange(n_ticks))
         return rows
 
     return episode
@@ -191,8 +248,9 @@ def compiled_episode(
       controller: the controller.
       n_ticks: the episode's length in control ticks.
       substeps: plant steps per tick.
-      args: example ``(params, plant, key, q0, start)`` (values or ``ShapeDtypeStruct``):
-        with ``batch``, the first three have a leading batch axis.
+      args: example ``(params, plant, key, q0, start[, push])`` (values or
+        ``ShapeDtypeStruct``): with ``batch``, all but ``q0`` and ``start`` have a leading
+        batch axis.
       batch: ``None`` for one episode, else the batch size ``B`` (vmapped episodes).
       mesh: a 1-D ``jax.sharding.Mesh`` to shard the batch over (``q0`` and ``start``
         replicated); ``None``: wherever JAX puts it.
@@ -213,12 +271,13 @@ def compiled_episode(
     fn = make(controller, n_ticks, substeps)
     kw = {}
     if batch is not None:
-        fn = jax.vmap(fn, in_axes=(0, 0, 0, None, None))
+        extra = (0,) * (len(args) - 5)  # a push, batched like the parameters
+        fn = jax.vmap(fn, in_axes=(0, 0, 0, None, None, *extra))
         if mesh is not None:
             spec = jax.sharding.PartitionSpec(mesh.axis_names[0])
             b = jax.sharding.NamedSharding(mesh, spec)
             r = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec())
-            kw = {"in_shardings": (b, b, b, r, r), "out_shardings": b}
+            kw = {"in_shardings": (b, b, b, r, r, *(b for _ in extra)), "out_shardings": b}
     if on_compile is not None:
         on_compile(None)
     t0 = time.perf_counter()
@@ -244,7 +303,9 @@ def _to_host(rows: dict) -> dict:
     }
 
 
-def _run(controller, params, plant, key, q0, batch, duration, on_compile=None) -> EpisodeLog:
+def _run(
+    controller, params, plant, key, q0, batch, duration, on_compile=None, push=None
+) -> EpisodeLog:
     robot = controller.robot
     dt = float(controller.config.dt)
     n = num_ticks(dt, duration)
@@ -253,6 +314,8 @@ def _run(controller, params, plant, key, q0, batch, duration, on_compile=None) -
     start = start_quantities(robot, q_init)
     q0_arr = jnp.asarray(q_init, robot.dtype)
     args = (params, plant, key, q0_arr, jnp.asarray(start.array(robot.dtype)))
+    if push is not None:
+        args = (*args, jax.tree.map(jnp.asarray, push))
     fn, _ = compiled_episode(controller, n, sub, args, batch=batch, on_compile=on_compile)
     t0 = time.perf_counter()
     rows = jax.block_until_ready(fn(*args))
@@ -303,7 +366,15 @@ def run_mjx(
 
 
 def run_mjx_batch(
-    controller, params_batch, keys, plant=None, *, duration=3.0, q0=None
+    controller,
+    params_batch,
+    keys,
+    plant=None,
+    *,
+    duration=3.0,
+    q0=None,
+    pushes=None,
+    on_compile=None,
 ) -> EpisodeLog:
     """Runs a batch of MJX episodes at once: the episode vmapped over ``(params, plant, key)``.
 
@@ -316,16 +387,26 @@ def run_mjx_batch(
         every episode (default :func:`mppi_jax.plant.make_plant_params`'s).
       duration: simulated time [s].
       q0: initial position ``(nq,)`` shared by all episodes; default the stance keyframe.
+      pushes: ``B`` lists of :class:`mppi_jax.sim.disturb.Push` es, one per episode
+        (``None``: no pushes; a batch with pushes compiles its own program).
+      on_compile: as :func:`run_mjx`'s.
 
     Returns:
       An :class:`EpisodeLog` whose fields have a leading batch axis ``(B, n, ...)``;
       ``compute_time`` is the batch's wall time over the number of ticks.
 
     Raises:
-      ValueError: if the batch sizes differ.
+      ValueError: if the batch sizes differ, or on a bad push
+        (:func:`mppi_jax.sim.disturb.push_plan`).
     """
     B, plant = batch_plant(controller, params_batch, keys, plant)
-    return _run(controller, params_batch, plant, jnp.asarray(keys), q0, B, duration)
+    push = None
+    if pushes is not None:
+        if len(pushes) != B:
+            raise ValueError(f"got {len(pushes)} push lists for a batch of {B} episodes.")
+        push = push_arrays(controller.robot, pushes, float(controller.config.dt))
+    keys = jnp.asarray(keys)
+    return _run(controller, params_batch, plant, keys, q0, B, duration, on_compile, push)
 
 
 def batch_plant(controller, params_batch, keys, plant=None):
