@@ -11,6 +11,15 @@ carrying nothing, goals reached within 5 mm, nothing non-finite). Writes a JSON 
 Markdown table.
 
 Run: ``python benchmarks/biped.py [--seeds 0 1 2 3 4] [--out benchmarks/results/biped]``
+
+``--stress``: instead, the balance catalogue's disturbances on both feet
+(:mod:`mppi_jax.sim.disturb` through ``run_biped``): pushes on the base forward and back
+during a hold (at 1 s, 20 ms; the largest impulse after which the base is back within 5 mm
+3 s later, by bisection from 1.5 x the ankle bound of both soles, 6 halvings), the reach
+under model error (base mass -20 % / +20 %, a 1 kg payload, ground friction 0.5: within 1 cm
+at 4 s, with contact kept and no slip over 1 mm) and under sensing and actuation error
+(2 mrad, 0.05 rad/s, one tick of delay, 70 % torque: within 5 mm). Writes
+``biped_stress.json`` and ``biped_stress.md``.
 """
 
 from __future__ import annotations
@@ -24,9 +33,144 @@ from pathlib import Path
 import jax
 import numpy as np
 
+from mppi_jax import stress
 from mppi_jax.files import write_atomic
 from mppi_jax.robots import planar_biped as pb
 from mppi_jax.robots.planar_leg.base import base_xz, planar_base
+from mppi_jax.sim import disturb
+
+PUSH_AT, PUSH_FOR, RECOVER = 1.0, 0.02, 3.0
+
+
+def _push_search(biped, home, direction: float, seed: int, iters: int = 6) -> dict:
+    """The largest recovered push along ``direction`` at ``seed`` (bisection)."""
+    q = pb.run_biped(biped, pb.goal_phases(biped, home, PUSH_AT), seed=seed).q[-1]
+    fwd, back = stress.ankle_bound(biped.double, q)
+    bound = fwd if direction > 0 else back
+    phases = pb.goal_phases(biped, home, PUSH_AT + RECOVER)
+
+    def ok(j):
+        push = disturb.Push(PUSH_AT, (direction * j, 0.0), PUSH_FOR)
+        log = pb.run_biped(biped, phases, seed=seed, pushes=(push,))
+        m = pb.biped_metrics(log, biped, phases)
+        why = m["failed"] or ("contact lost" if not m["contact_kept"] else "")
+        if not why and m["max_slip"] >= 1e-3:
+            why = f"slip {m['max_slip'] * 1e3:.2f} mm"
+        if not why and not m["success"]:
+            why = f"{m['reach'][-1]['final_error'] * 1e3:.1f} mm off at the end"
+        return m["success"], why
+
+    lo, hi, top = 0.0, 1.5 * bound, 1.5 * bound
+    good, why = ok(top)
+    capped = good
+    if good:
+        lo = top
+    else:
+        for _ in range(iters):
+            mid = 0.5 * (lo + hi)
+            g, w = ok(mid)
+            lo, hi, why = (mid, hi, why) if g else (lo, mid, w)
+    return {
+        "seed": seed,
+        "impulse": lo,
+        "failed_at": None if capped else hi,
+        "failure": "" if capped else why,
+        "capped": capped,
+        "ankle_bound": bound,
+        "fraction": lo / bound,
+    }
+
+
+def _stress(biped, home, seeds, out: Path) -> None:
+    reach_goal = (home[0] + 0.03, home[1])
+    err = disturb.ModelError
+    model = {
+        "base mass -20%": err(mass_scale={"base": 0.8}),
+        "base mass +20%": err(mass_scale={"base": 1.2}),
+        "payload 1 kg": err(payload=1.0),
+        "ground mu 0.5": err(ground_friction=0.5),
+    }
+    sense = {
+        "q noise 2 mrad": (disturb.Sensing(q_noise=0.002), None),
+        "qd noise 0.05 rad/s": (disturb.Sensing(qd_noise=0.05), None),
+        "delay 1 tick": (disturb.Sensing(delay=1), None),
+        "torque 70%": (None, err(torque_scale=0.7)),
+    }
+    doc = {
+        "machine": f"{platform.processor() or platform.machine()}, {platform.system()}",
+        "jax": jax.__version__,
+        "rows": [],
+    }
+    path = out / "biped_stress.json"
+    phases = pb.goal_phases(biped, reach_goal, 4.0)
+    t0 = time.perf_counter()
+    for seed in seeds:
+        cases = [(name, "model", None, e, 1e-2) for name, e in model.items()]
+        cases += [(name, "sensing", sn, e, 5e-3) for name, (sn, e) in sense.items()]
+        for name, group, sn, e, tol in cases:
+            log = pb.run_biped(biped, phases, seed=seed, error=e, sensing=sn)
+            m = pb.biped_metrics(log, biped, phases)
+            final = m["reach"][-1]["final_error"] if m["reach"] else float("nan")
+            ok = bool(
+                not m["failed"]
+                and m["contact_kept"]
+                and m["max_slip"] < 1e-3
+                and not m["any_nan"]
+                and final < tol
+            )
+            doc["rows"].append(
+                {
+                    "case": name,
+                    "group": group,
+                    "seed": seed,
+                    "success": ok,
+                    "final_error": final,
+                    "max_slip": m["max_slip"],
+                    "failed": m["failed"],
+                }
+            )
+            print(name, seed, ok, f"{final * 1e3:.2f} mm", flush=True)
+            write_atomic(path, json.dumps(doc, indent=1))
+        for name, direction in (("push hold fwd", 1.0), ("push hold back", -1.0)):
+            r = _push_search(biped, home, direction, seed)
+            doc["rows"].append({"case": name, "group": "push", **r})
+            print(name, seed, f"{r['impulse']:.2f} N s ({r['fraction']:.0%})", flush=True)
+            write_atomic(path, json.dumps(doc, indent=1))
+    doc["wall_s"] = time.perf_counter() - t0
+    write_atomic(path, json.dumps(doc, indent=1))
+    lines = [
+        f"Machine: {doc['machine']}; seeds {list(seeds)}.",
+        "",
+        "| case | passed | final error [mm] | max slip [mm] |",
+        "|---|---|---|---|",
+    ]
+    names = list(dict.fromkeys(r["case"] for r in doc["rows"] if r["group"] != "push"))
+    for name in names:
+        rs = [r for r in doc["rows"] if r["case"] == name]
+        e = [r["final_error"] * 1e3 for r in rs]
+        lines.append(
+            f"| {name} | {sum(r['success'] for r in rs)}/{len(rs)} | {min(e):.2f} to "
+            f"{max(e):.2f} | {max(r['max_slip'] for r in rs) * 1e3:.3f} |"
+        )
+    lines += [
+        "",
+        "| push | recovered [N s], min to max | ankle bound [N s] | fraction, min "
+        "to max | >= 80 % | failed by |",
+        "|---|---|---|---|---|---|",
+    ]
+    for name in ("push hold fwd", "push hold back"):
+        rs = [r for r in doc["rows"] if r["case"] == name]
+        imp = [r["impulse"] for r in rs]
+        fr = [r["fraction"] for r in rs]
+        cap = " (capped)" if any(r["capped"] for r in rs) else ""
+        why = "; ".join(sorted({r["failure"] for r in rs if r["failure"]}))[:80]
+        lines.append(
+            f"| {name} | {min(imp):.2f} to {max(imp):.2f}{cap} | "
+            f"{np.median([r['ankle_bound'] for r in rs]):.2f} | {min(fr):.0%} to {max(fr):.0%} "
+            f"| {sum(f >= 0.8 for f in fr)}/{len(rs)} | {why} |"
+        )
+    write_atomic(out / "biped_stress.md", "\n".join(lines) + "\n")
+    print("\n".join(lines))
 
 
 def main() -> None:
@@ -36,10 +180,14 @@ def main() -> None:
     p.add_argument("--reach", type=float, default=4.0)
     p.add_argument("--stand", type=float, default=5.0)
     p.add_argument("--out", type=Path, default=Path("benchmarks/results/biped"))
+    p.add_argument("--stress", action="store_true", help="pushes, model and sensing error")
     args = p.parse_args()
     args.out.mkdir(parents=True, exist_ok=True)
     biped = pb.load_biped()
     x, z = (float(v) for v in base_xz(planar_base(biped.double), biped.double.q0))
+    if args.stress:
+        _stress(biped, (x, z), args.seeds, args.out)
+        return
     cases = {
         "hold": pb.goal_phases(biped, (x, z), args.hold),
         "reach": pb.goal_phases(biped, (x + 0.03, z), args.reach),

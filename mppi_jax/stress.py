@@ -37,7 +37,6 @@ import numpy as np
 from mppi_jax.robot import Robot
 from mppi_jax.robots import planar_leg
 from mppi_jax.sim import disturb
-from mppi_jax.sim.log import sole_points
 from mppi_jax.sim.metrics import contact_metrics, time_to_within
 from mppi_jax.sim.mujoco_plant import run_mujoco
 
@@ -290,17 +289,22 @@ def ankle_bound(robot: Robot, q) -> tuple[float, float]:
 
     The linear inverted pendulum: an impulse ``J`` moves the capture point ``x + v / omega``
     by ``J / (m omega)``, ``omega = sqrt(g / z_com)``; the CoP can push it back only while
-    it stays over the sole, so ``J <= m omega d`` with ``d`` the CoM's horizontal distance
-    to the toe (forward) or the heel (backward). Mass, CoM and ``omega`` from
-    :func:`mppi_jax.robots.planar_leg.defaults.pendulum`, the sole from MuJoCo C at ``q``.
+    it stays over the support, so ``J <= m omega d`` with ``d`` the CoM's horizontal
+    distance to the foremost toe (forward) or the hindmost heel (backward) of the feet down
+    (every contact site's sole: one foot, or both of a biped). Mass, CoM and ``omega`` from
+    :func:`mppi_jax.robots.planar_leg.defaults.pendulum`, the soles from MuJoCo C at ``q``.
     """
     mass, com, omega = planar_leg.defaults.pendulum(robot, q)
     m = robot.mj_model
     d = mujoco.MjData(m)
     d.qpos[:] = np.asarray(q, float)
     mujoco.mj_kinematics(m, d)
-    sid = int(robot.contact_sites[0])
-    pts = sole_points(robot, d.site_xpos[sid], d.site_xmat[sid])
+    pts = []
+    for i, sid in enumerate(robot.contact_sites):
+        sole = robot.soles[i] if robot.soles else robot.sole  # the foot's own sole
+        ex = d.site_xmat[int(sid)].reshape(3, 3)[:, 0]
+        pts += [d.site_xpos[int(sid)] + s * ex for s in sole]
+    pts = np.asarray(pts)
     return (
         mass * omega * float(pts[:, 0].max() - com[0]),
         mass * omega * float(com[0] - pts[:, 0].min()),

@@ -226,6 +226,41 @@ def test_metrics_fail_what_they_should(biped):
 
 
 @pytest.mark.slow
+def test_run_biped_takes_what_the_model_does_not_know(biped):
+    """The loop's disturbances reach the plant only: a push adds about its impulse to the
+    base's momentum, a payload adds its weight to the feet's loads, a tick of delay changes
+    the run; a bad push is refused before anything runs."""
+    from mppi_jax.sim import disturb
+
+    home = tuple(mj.robots.planar_leg.stance(biped.double))
+    phases = pb.goal_phases(biped, home, 0.15)
+    with pytest.raises(ValueError, match="Push.duration"):
+        pb.run_biped(biped, phases, pushes=(disturb.Push(0.05, (1.0, 0.0), 0.0),))
+    plain = pb.run_biped(biped, phases, seed=0)
+    pushed = pb.run_biped(biped, phases, seed=0, pushes=(disturb.Push(0.05, (2.0, 0.0), 0.02),))
+    m = biped.double.mj_model
+    d = mujoco.MjData(m)
+
+    def momentum(log, k):  # the whole robot's, world x [N s]
+        d.qpos[:], d.qvel[:] = log.q[k], log.qd[k]
+        mujoco.mj_forward(m, d)
+        mujoco.mj_subtreeVel(m, d)
+        return m.body_subtreemass[0] * d.subtree_linvel[0][0]
+
+    k = int(round(0.075 / 0.005))  # the push's end
+    dp = momentum(pushed, k) - momentum(plain, k)
+    assert 0.6 * 2.0 < dp < 1.02 * 2.0, dp  # the floor's friction takes some of it
+    np.testing.assert_array_equal(pushed.q[:10], plain.q[:10])  # nothing before the push
+    heavy = pb.run_biped(biped, phases, seed=0, error=disturb.ModelError(payload=1.0))
+    g = 9.81
+    load = heavy.fz[-10:].sum(axis=1).mean() - plain.fz[-10:].sum(axis=1).mean()
+    assert load == pytest.approx(1.0 * g, rel=0.15), load
+    late = pb.run_biped(biped, phases, seed=0, sensing=disturb.Sensing(delay=1))
+    assert not np.array_equal(late.tau, plain.tau)
+    assert pb.biped_metrics(late, biped, phases)["contact_kept"]
+
+
+@pytest.mark.slow
 def test_stand_on_one_foot(biped):
     """The whole lift on the MuJoCo C plant with the defaults: weight onto the left foot,
     the right lifted and held up, set down, back to the middle; every phase done, the

@@ -144,6 +144,27 @@ def test_ankle_bound_is_the_lip_bound(robots):
     assert fwd > back > 0  # the CoM is behind the sole's middle at the stance
 
 
+def test_ankle_bound_spans_every_foot_down():
+    """On both feet of the biped the bound runs to the front foot's toe and the rear one's
+    heel, each foot's own sole (not the span's sole applied to each)."""
+    from mppi_jax.robots import planar_biped as pb
+
+    robot = pb.load_biped().double
+    fwd, back = stress.ankle_bound(robot, robot.q0)
+    m, d = robot.mj_model, mujoco.MjData(robot.mj_model)
+    d.qpos[:] = robot.q0
+    mujoco.mj_forward(m, d)
+    x = [d.site_xpos[s][0] + np.asarray(robot.soles[i]) for i, s in enumerate(robot.contact_sites)]
+    front, rear = max(v[1] for v in x), min(v[0] for v in x)
+    mass, com, omega = families.planar_leg.defaults.pendulum(robot, robot.q0)
+    assert fwd == pytest.approx(mass * omega * (front - com[0]), rel=1e-6)
+    assert back == pytest.approx(mass * omega * (com[0] - rear), rel=1e-6)
+    one = pb.load_biped().single[0]  # one foot down: its sole alone
+    f1, b1 = stress.ankle_bound(one, one.q0)
+    m1, _, w1 = families.planar_leg.defaults.pendulum(one, one.q0)
+    assert f1 + b1 == pytest.approx(m1 * w1 * (one.sole[1] - one.sole[0]), rel=1e-6)
+
+
 def test_run_mujoco_refuses_another_structure(rail):
     other = families.build("planar_leg_free", "reach")[0].mj_model
     params = rail.params((0.0, 0.0))

@@ -32,6 +32,7 @@ from mppi_jax.robots.planar_biped.defaults import make_controller
 from mppi_jax.robots.planar_biped.tasks import biped_task
 from mppi_jax.robots.planar_leg import defaults as leg_defaults
 from mppi_jax.robots.planar_leg.base import base_xz, planar_base
+from mppi_jax.sim import disturb
 from mppi_jax.sim.log import num_substeps, num_ticks
 
 __all__ = [
@@ -246,6 +247,9 @@ def run_biped(
     horizon: int | None = None,
     weights=None,
     settings=None,
+    pushes=(),
+    error=None,
+    sensing=None,
 ) -> BipedLog:
     """Runs the phases in closed loop on the MuJoCo C plant, from the stance keyframe.
 
@@ -254,9 +258,16 @@ def run_biped(
     every phase). The episode stops early, with ``failed`` saying why, where a phase waiting
     for its condition runs out of time or the base falls below half its height.
 
+    What the controller's model does not know (:mod:`mppi_jax.sim.disturb`, as
+    :func:`mppi_jax.sim.run_mujoco` takes it): ``pushes`` (:class:`~mppi_jax.sim.disturb.Push`
+    es, times from the episode's start), ``error`` (a
+    :class:`~mppi_jax.sim.disturb.ModelError` of the plant) and ``sensing`` (a
+    :class:`~mppi_jax.sim.disturb.Sensing` of the measurement; its noise seeded by ``seed``).
+    The log's ``q`` and ``qd`` are the plant's, not the measurement's.
+
     Raises:
       ValueError: on an empty list of phases or a phase that names an unknown contact set,
-        condition or foot.
+        condition or foot; on a bad push, model error or sensing (as ``disturb`` says).
     """
     if not phases:
         raise ValueError("phases is empty: give at least one Phase (see lift_phases).")
@@ -278,7 +289,11 @@ def run_biped(
     sub = num_substeps(robot0, dt)
     plant = make_plant_params(robot0)
     m = robot0.mj_model
-    weight = float(np.sum(m.body_mass) * np.linalg.norm(m.opt.gravity))
+    weight = float(np.sum(m.body_mass) * np.linalg.norm(m.opt.gravity))  # as modelled
+    plan = disturb.push_plan(robot0, pushes, dt)
+    sense = None if sensing is None else disturb.sensor(robot0, sensing._replace(seed=seed))
+    if error is not None:
+        m = disturb.plant_model(robot0, error)
     feet_g, ground_g = _foot_geoms(m, biped)
     sites = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "foot_" + s) for s in biped.feet]
     ends = [
@@ -344,12 +359,18 @@ def run_biped(
         for _ in range(num_ticks(dt, ph.duration)):
             t0 = time.perf_counter()
             q, qd = d.qpos.copy(), d.qvel.copy()
-            out, state = ctrl.step(params, state, q.astype(cdt), qd.astype(cdt))
+            qm, qdm = (q, qd) if sense is None else sense(k, q, qd)
+            out, state = ctrl.step(params, state, qm.astype(cdt), qdm.astype(cdt))
             jax.block_until_ready((out, state))
             rows["compute_time"][k] = time.perf_counter() - t0
             out = jax.device_get(out)
             tau_star = np.asarray(out.tau_star, float)
             q_des = np.asarray(out.q_des, float)
+            if plan:
+                d.xfrc_applied[:] = 0.0
+                for first, end, body, force in plan:
+                    if first <= k < end:
+                        d.xfrc_applied[body, :3] += force
             for s in range(sub):
                 tau = eq4(robot0, tau_star, q_des, d.qpos, d.qvel, plant)
                 d.ctrl[:] = to_ctrl(robot0, tau)
