@@ -42,8 +42,12 @@ def main(argv=None) -> int:
     ap.add_argument("--duration", type=float, help="episode length [s] (default the rings')")
     ap.add_argument("--out", default="out/bench_stress_plants.json")
     args = ap.parse_args(argv)
-    if args.episodes < 1 or args.batch < 1:
-        raise SystemExit(f"--episodes {args.episodes} --batch {args.batch}: give at least 1.")
+    if args.episodes < 1 or args.batch < 1 or (args.c_episodes is not None and args.c_episodes < 1):
+        raise SystemExit(
+            f"--episodes {args.episodes} --c-episodes {args.c_episodes} --batch {args.batch}: "
+            "give at least 1 of each."
+        )
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     import jax
 
     setup = stress.make_setup(args.model)
