@@ -60,25 +60,8 @@ def _push_search(biped, home, direction: float, seed: int, iters: int = 6) -> di
             why = f"{m['reach'][-1]['final_error'] * 1e3:.1f} mm off at the end"
         return m["success"], why
 
-    lo, hi, top = 0.0, 1.5 * bound, 1.5 * bound
-    good, why = ok(top)
-    capped = good
-    if good:
-        lo = top
-    else:
-        for _ in range(iters):
-            mid = 0.5 * (lo + hi)
-            g, w = ok(mid)
-            lo, hi, why = (mid, hi, why) if g else (lo, mid, w)
-    return {
-        "seed": seed,
-        "impulse": lo,
-        "failed_at": None if capped else hi,
-        "failure": "" if capped else why,
-        "capped": capped,
-        "ankle_bound": bound,
-        "fraction": lo / bound,
-    }
+    search = stress.bisect_push(ok, 1.5 * bound, iters)
+    return {"seed": seed, **search, "ankle_bound": bound, "fraction": search["impulse"] / bound}
 
 
 def _stress(biped, home, seeds, out: Path) -> None:

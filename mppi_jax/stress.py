@@ -57,6 +57,7 @@ __all__ = [
     "push_episode",
     "push_row",
     "push_bound",
+    "bisect_push",
     "run_case",
     "run_push",
 ]
@@ -499,24 +500,31 @@ def run_push(setup: Setup, pc: PushCase, seed: int = 0, hi: float | None = None)
         return r["success"], r["reason"]
 
     t0 = time.perf_counter()
-    lo, hi_, why = 0.0, top, ""
-    good, why_top = ok(top)
-    capped = good
-    if good:
-        lo = top
-    else:
-        why = why_top
-        for _ in range(pc.iters):
-            mid = 0.5 * (lo + hi_)
-            good, r = ok(mid)
-            if good:
-                lo = mid
-            else:
-                hi_, why = mid, r
-    search = {
-        "impulse": lo,
-        "failed_at": None if capped else hi_,
-        "failure": why,
-        "capped": capped,
-    }
+    search = bisect_push(ok, top, pc.iters)
     return push_row(setup, pc, seed, search, bound, plant="c", wall_s=time.perf_counter() - t0)
+
+
+def bisect_push(ok: Callable[[float], tuple[bool, str]], top: float, iters: int) -> dict:
+    """The largest impulse in ``[0, top]`` that ``ok`` recovers from, by bisection.
+
+    ``ok(impulse) -> (recovered, why not)``. The top is tried first (recovered: ``capped``,
+    a lower bound); then ``iters`` halvings of the bracket, which assume that a push is
+    recovered below the least one that is not.
+
+    Returns:
+      ``impulse`` (the largest recovered), ``failed_at`` (the least failed; ``None`` if
+      capped), ``failure`` (its reason) and ``capped``.
+    """
+    lo, hi, why = 0.0, float(top), ""
+    good, why_top = ok(hi)
+    if good:
+        return {"impulse": hi, "failed_at": None, "failure": "", "capped": True}
+    why = why_top
+    for _ in range(iters):
+        mid = 0.5 * (lo + hi)
+        good, r = ok(mid)
+        if good:
+            lo = mid
+        else:
+            hi, why = mid, r
+    return {"impulse": lo, "failed_at": hi, "failure": why, "capped": False}
