@@ -20,7 +20,9 @@ it was holding or going to, 3 s after the push) is found by bisection and report
 the ankle-strategy bound of the state at the push (:func:`ankle_bound`).
 
 The case list and its goals are the planar-leg family's (goals relative to its stance).
-``benchmarks/robustness.py`` runs the catalogue and writes its table, JSON and figures.
+``benchmarks/robustness.py`` runs the catalogue and writes its table, JSON and figures;
+:mod:`mppi_jax.stress_mjx` runs the cases that need nothing host-side in batches on the MJX
+plant, into the same rows.
 """
 
 from __future__ import annotations
