@@ -28,6 +28,7 @@ from mppi_jax.robot import Robot
 __all__ = [
     "Push",
     "push_plan",
+    "apply_pushes",
     "push_on_tick",
     "chain_on_tick",
     "ModelError",
@@ -96,6 +97,17 @@ def push_plan(robot: Robot, pushes, dt: float) -> list[tuple[int, int, int, np.n
     return plan
 
 
+def apply_pushes(data: mujoco.MjData, plan, k: int) -> None:
+    """Sets ``data.xfrc_applied`` for tick ``k`` from ``plan`` (:func:`push_plan`).
+
+    The forces of the pushes whose window holds ``k``; zero elsewhere.
+    """
+    data.xfrc_applied[:] = 0.0
+    for first, end, body, force in plan:
+        if first <= k < end:
+            data.xfrc_applied[body, :3] += force
+
+
 def push_on_tick(robot: Robot, pushes, dt: float) -> Callable:
     """An ``on_tick`` for :func:`mppi_jax.sim.run_mujoco` that applies ``pushes``.
 
@@ -108,11 +120,7 @@ def push_on_tick(robot: Robot, pushes, dt: float) -> Callable:
     plan = push_plan(robot, pushes, dt)
 
     def on_tick(k, data, out, state, row):
-        data.xfrc_applied[:] = 0.0
-        nxt = k + 1
-        for start, end, body, force in plan:
-            if start <= nxt < end:
-                data.xfrc_applied[body, :3] += force
+        apply_pushes(data, plan, k + 1)
         return None
 
     return on_tick

@@ -157,10 +157,8 @@ def episode_fn(controller, n_ticks: int, substeps: int):
 
     def applied(push, k):
         """``xfrc_applied`` of tick ``k``: the pushes whose window holds it."""
-        x = jnp.zeros((nbody, 6), dtype)
-        if push is None:
-            return x
         on = ((push.first <= k) & (k < push.end)).astype(dtype)
+        x = jnp.zeros((nbody, 6), dtype)
         return x.at[push.body, :3].add(push.force.astype(dtype) * on[:, None])
 
     def episode(params, plant: PlantParams, key, q0, start_arr, push=None):
@@ -175,7 +173,8 @@ def episode_fn(controller, n_ticks: int, substeps: int):
             d, cs, last_tau = carry
             q, qd = d.qpos, d.qvel
             out, cs = controller.step(params, cs, q, qd)
-            d = d.replace(xfrc_applied=applied(push, k))
+            if push is not None:  # (static: an episode without pushes is as it was)
+                d = d.replace(xfrc_applied=applied(push, k))
 
             def substep(c2, _):
                 d, last, ok = c2

@@ -367,10 +367,7 @@ def run_biped(
             tau_star = np.asarray(out.tau_star, float)
             q_des = np.asarray(out.q_des, float)
             if plan:
-                d.xfrc_applied[:] = 0.0
-                for first, end, body, force in plan:
-                    if first <= k < end:
-                        d.xfrc_applied[body, :3] += force
+                disturb.apply_pushes(d, plan, k)
             for s in range(sub):
                 tau = eq4(robot0, tau_star, q_des, d.qpos, d.qvel, plant)
                 d.ctrl[:] = to_ctrl(robot0, tau)
