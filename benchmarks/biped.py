@@ -10,7 +10,8 @@ should be down at every tick, their slip under 1 mm, the lifted foot off the flo
 carrying nothing, goals reached within 5 mm, nothing non-finite). Writes a JSON file and a
 Markdown table.
 
-Run: ``python benchmarks/biped.py [--seeds 0 1 2 3 4] [--out benchmarks/results/biped]``
+Run: ``python benchmarks/biped.py [--seeds 0 1 2 3 4] [--out benchmarks/results/biped]
+[--stress | --tick]``
 
 ``--stress``: instead, the balance catalogue's disturbances on both feet
 (:mod:`mppi_jax.sim.disturb` through ``run_biped``): pushes on the base forward and back
@@ -20,6 +21,10 @@ under model error (base mass -20 % / +20 %, a 1 kg payload, ground friction 0.5:
 at 4 s, with contact kept and no slip over 1 mm) and under sensing and actuation error
 (2 mrad, 0.05 rad/s, one tick of delay, 70 % torque: within 5 mm). Writes
 ``biped_stress.json`` and ``biped_stress.md``.
+
+``--tick``: instead, the both-feet controller's tick with the load shared by the lever rule
+(the default) and without (``share_load=False``), interleaved call by call in one process
+at the stance and at states of a pushed run, the compile apart. Writes ``biped_tick.json``.
 """
 
 from __future__ import annotations
@@ -121,6 +126,11 @@ def _stress(biped, home, seeds, out: Path) -> None:
             write_atomic(path, json.dumps(doc, indent=1))
     doc["wall_s"] = time.perf_counter() - t0
     write_atomic(path, json.dumps(doc, indent=1))
+    print(stress_table(doc, seeds, out))
+
+
+def stress_table(doc: dict, seeds, out: Path) -> str:
+    """The tables of a ``--stress`` run's rows, written to ``out/biped_stress.md``."""
     lines = [
         f"Machine: {doc['machine']}; seeds {list(seeds)}.",
         "",
@@ -153,7 +163,58 @@ def _stress(biped, home, seeds, out: Path) -> None:
             f"| {sum(f >= 0.8 for f in fr)}/{len(rs)} | {why} |"
         )
     write_atomic(out / "biped_stress.md", "\n".join(lines) + "\n")
-    print("\n".join(lines))
+    return "\n".join(lines)
+
+
+def _tick(biped, home, out: Path, calls: int = 300) -> None:
+    phases = pb.goal_phases(biped, home, 1.5)
+    log = pb.run_biped(biped, phases, seed=0, pushes=(disturb.Push(PUSH_AT, (3.0, 0.0), PUSH_FOR),))
+    states = [(log.q[k], log.qd[k]) for k in range(0, len(log.t), max(1, len(log.t) // 30))]
+    dt = np.dtype(biped.double.dtype)
+    runs = {}
+    for share in (True, False):
+        ctrl = pb.controllers(biped, share_load=share)[pb.BOTH]
+        params = ctrl.make_params(goal=home)
+        q0 = biped.double.q0.astype(dt)
+        state = ctrl.init(params, q0, jax.random.key(0))
+        t0 = time.perf_counter()
+        jax.block_until_ready(ctrl.step(params, state, q0, np.zeros(biped.double.nv, dt)))
+        runs[share] = {
+            "ctrl": ctrl,
+            "params": params,
+            "state": state,
+            "times": [],
+            "compile_s": time.perf_counter() - t0,
+        }
+    for i in range(calls):
+        q, qd = states[i % len(states)]
+        for share in (True, False):
+            r = runs[share]
+            t0 = time.perf_counter()
+            out_, r["state"] = r["ctrl"].step(r["params"], r["state"], q.astype(dt), qd.astype(dt))
+            jax.block_until_ready(out_.tau_star)
+            r["times"].append(time.perf_counter() - t0)
+    doc = {
+        "machine": f"{platform.processor() or platform.machine()}, {platform.system()}",
+        "jax": jax.__version__,
+        "calls": calls,
+        "rows": [],
+    }
+    for share in (True, False):
+        t = np.asarray(runs[share]["times"][10:]) * 1e3
+        row = {
+            "share_load": share,
+            "median_ms": float(np.median(t)),
+            "p99_ms": float(np.percentile(t, 99)),
+            "compile_s": runs[share]["compile_s"],
+        }
+        doc["rows"].append(row)
+        print(
+            f"share_load={share}: median {row['median_ms']:.3f} ms, p99 {row['p99_ms']:.3f} ms, "
+            f"compile {row['compile_s']:.1f} s",
+            flush=True,
+        )
+    write_atomic(out / "biped_tick.json", json.dumps(doc, indent=1))
 
 
 def main() -> None:
@@ -164,12 +225,16 @@ def main() -> None:
     p.add_argument("--stand", type=float, default=5.0)
     p.add_argument("--out", type=Path, default=Path("benchmarks/results/biped"))
     p.add_argument("--stress", action="store_true", help="pushes, model and sensing error")
+    p.add_argument("--tick", action="store_true", help="the tick with and without load sharing")
     args = p.parse_args()
     args.out.mkdir(parents=True, exist_ok=True)
     biped = pb.load_biped()
     x, z = (float(v) for v in base_xz(planar_base(biped.double), biped.double.q0))
     if args.stress:
         _stress(biped, (x, z), args.seeds, args.out)
+        return
+    if args.tick:
+        _tick(biped, (x, z), args.out)
         return
     cases = {
         "hold": pb.goal_phases(biped, (x, z), args.hold),

@@ -356,6 +356,21 @@ def make_controller(
             side.append(jnp.where(lo_on, one, zero) - jnp.where(hi_on, one, zero))
         return jnp.stack(held), jnp.stack(side)
 
+    def allocate(tparams, x, tau, frames, held, force, mask, dt_):
+        """``tau`` moved by the internal torque that gives the task's split of the wrench.
+
+        The identity where the task has no ``allocate``. The motion is the sampled torque's
+        (up to the torque limits, which the moved torque is clipped to).
+        """
+        if task.allocate is None:
+            return tau
+        rate = 0.0 if held is None else 1.0 / dt_
+        out = dynamics.contact_dynamics(robot, x.q, x.qd, tau, None, held, rate, force, mask)
+        target = task.allocate(tparams, x, out.wrench, frames)
+        d_tau, _ = dynamics.internal_torque(robot, x.q, x.qd, target - out.wrench, mask)
+        lim_d = jnp.asarray(lim, tau.dtype)
+        return jnp.clip(tau + d_tau, lim_d[:, 0], lim_d[:, 1])
+
     def body_fn(ctx, with_stops: bool, terms_out: bool):
         tparams, tau_ff, frames, held, side, force, mask = ctx
         lo, hi = jnp.asarray(lim[:, 0], dtype), jnp.asarray(lim[:, 1], dtype)
@@ -364,6 +379,8 @@ def make_controller(
         def body(x, inp):
             u_k, k, ref_k = inp
             tau = jnp.clip(tau_ff + u_k, lo, hi)
+            stops = held if with_stops else None
+            tau = allocate(tparams, x, tau, frames, stops, force, mask, step_dt)
             x1, out = dynamics.step(
                 robot,
                 x,
@@ -501,7 +518,7 @@ def make_controller(
         # Re-express the warm-started corrections within the current limits.
         return parts, u_min, u_max, jnp.clip(mean, u_min, u_max)
 
-    def after(u0, mean, tau_ff, x0, held, frames, force, mask):
+    def after(u0, mean, tau_ff, x0, held, frames, force, mask, tparams=None):
         """The command, its prediction and its checks, from MPPI's first correction."""
         # A non-finite command (a NaN parameter, a singular pose) is never returned silently:
         # the holding torque (or zero) goes out instead, the flag says so, and the mean
@@ -512,6 +529,9 @@ def make_controller(
         u0 = jnp.where(good, u0, 0.0)
         ff_ok = la.all_finite(tau_ff)
         tau_star = jnp.clip(jnp.where(ff_ok, tau_ff, 0.0) + u0, lim_d[:, 0], lim_d[:, 1])
+        if task.allocate is not None:
+            moved = allocate(tparams, x0, tau_star, frames, held, force, mask, dt)
+            tau_star = jnp.where(la.all_finite(moved), moved, tau_star)
         # The prediction behind q_des uses the same model as the rollouts.
         x1, out = dynamics.step(robot, x0, tau_star, dt, held=held, force=force, contact_mask=mask)
         pred_ok = la.all_finite(x1.q, x1.qd)
@@ -557,7 +577,7 @@ def make_controller(
         ctx = (x0, ref, (params.task, tau_ff, frames, held, side, force, mask))
         u0, ms, info = rollout_step(mp, state.mppi._replace(mean=mean), ctx)
         mean, tau_star, q_des, qd_des, checks, pred_zmp, pred_fz, pred_ok = after_k(
-            u0, ms.mean, tau_ff, x0, held, frames, force, mask
+            u0, ms.mean, tau_ff, x0, held, frames, force, mask, params.task
         )
         result = ControlOutput(
             tau_star=tau_star,

@@ -183,6 +183,13 @@ class Task(NamedTuple):
         after ``plan`` (``state`` the task's new state): 1 for each contact site in contact
         over this tick's horizon, 0 for one lifted (a traced value: a foot lifted or set
         down compiles nothing). None: every site in contact.
+      allocate: optional ``allocate(params, x, wrench, frames) -> wrench``: where the
+        contact set is redundant (two flat feet down), the split of the contact wrench the
+        task wants for the one that Eq 3 gives at state ``x`` (same shape ``(nc,)``). Every
+        rollout step's torque and the command then move by the internal torque that gives
+        that split with the same motion (:func:`mppi_jax.dynamics.internal_torque`), so that
+        MPPI's samples choose the motion and the model sets how the feet share the load.
+        None: the torques as sampled.
     """
 
     name: str
@@ -195,6 +202,7 @@ class Task(NamedTuple):
     observe: Callable
     noise_scale: Callable | None = None
     contact_mask: Callable | None = None
+    allocate: Callable | None = None
 
 
 class ControlOutput(NamedTuple):

@@ -142,6 +142,83 @@ def test_task_terms_per_foot(biped):
     assert float(terms["foot_cop"]) > 1.0
 
 
+def test_load_shared_by_the_lever_rule(biped):
+    """Both feet down, ``allocate``: the totals (forces, moment about the origin) kept,
+    hence the motion; each foot's centre of pressure at its sole's middle where the total's
+    place allows, else the lighter foot at fz_min and both feet equally far from tipping;
+    the same friction ratio on both; off while a foot is unloaded and with share_load off."""
+    robot = biped.double
+    task = pb.biped_task(biped, pb.BOTH)
+    assert pb.biped_task(biped, pb.BOTH, share_load=False).allocate is None
+    assert pb.biped_task(biped, "l").allocate is None
+    home = np.asarray(mj.robots.planar_leg.stance(robot))
+    params = task.make_params(goal=home)
+    q = jnp.asarray(robot.q0, robot.dtype)
+    x = State(q, jnp.zeros(robot.nv, robot.dtype))
+    frames = mj.contact_frame(robot, q)
+    px = [float(f[0][0]) for f in frames]
+    mid = [px[i] + 0.5 * sum(robot.soles[i]) for i in range(2)]
+    half = [0.5 * (robot.soles[i][1] - robot.soles[i][0]) for i in range(2)]
+    fz_min = float(params.cost.fz_min)
+    rng = np.random.default_rng(0)
+    seen = set()
+    for _ in range(40):
+        w = np.zeros((2, 6))
+        w[:, 2] = rng.uniform(10.0, 110.0, 2)
+        w[:, 0] = rng.uniform(-10.0, 10.0, 2)
+        w[:, 4] = rng.uniform(-6.0, 6.0, 2)
+        lam = jnp.asarray(w[:, [0, 2, 4]].reshape(-1), robot.dtype)
+        out = np.asarray(mj.contact.wrench6(robot, task.allocate(params, x, lam, frames)))
+
+        def totals(v):
+            return v[:, 0].sum(), v[:, 2].sum(), sum(v[i, 4] - px[i] * v[i, 2] for i in range(2))
+
+        np.testing.assert_allclose(totals(out), totals(w), atol=1e-3)
+        fz, cop = out[:, 2], [px[i] - out[i, 4] / out[i, 2] for i in range(2)]
+        assert np.all(fz >= fz_min - 1e-3)
+        np.testing.assert_allclose(out[:, 0] / fz, w[:, 0].sum() / w[:, 2].sum(), rtol=1e-4)
+        off = [abs(cop[i] - mid[i]) for i in range(2)]
+        margin = [half[i] * fz[i] - off[i] * fz[i] for i in range(2)]
+        if max(off) < 1e-5:
+            seen.add("middles")
+        elif min(off) < 1e-5:
+            seen.add("lighter in the middle")
+            light = int(np.argmin(fz))
+            assert off[light] < 1e-5 and fz[light] == pytest.approx(fz_min, abs=1e-3)
+        else:
+            seen.add("equal margins")
+            assert fz.min() == pytest.approx(fz_min, abs=1e-3)
+            assert margin[0] == pytest.approx(margin[1], abs=1e-3)
+    assert seen == {"middles", "lighter in the middle", "equal margins"}, seen
+    unloading = task.make_params(goal=home, unload=(0.0, 1.0))
+    np.testing.assert_array_equal(task.allocate(unloading, x, lam, frames), lam)
+
+
+@pytest.mark.slow  # two inspect programs of the both-feet controller
+def test_load_sharing_moves_the_split_not_the_motion(biped):
+    """Corrections that only move load (50 N off the rear foot, the internal torque of that
+    wrench change) rolled out with and without the lever rule: the same states to rounding
+    (neither moves the robot), but only without it is the rear foot left below fz_min."""
+    robot = biped.double
+    home = np.asarray(mj.robots.planar_leg.stance(robot))
+    q = np.asarray(robot.q0, np.float32)
+    qd = np.zeros(robot.nv, np.float32)
+    dw = np.zeros(robot.nc, np.float32)
+    dw[1], dw[4] = -50.0, 50.0  # rows fx, fz, my of each foot: the left (rear) foot's fz down
+    d_tau, _ = mj.dynamics.internal_torque(robot, jnp.asarray(q), jnp.asarray(qd), jnp.asarray(dw))
+    u = jnp.broadcast_to(d_tau, (pb.controllers(biped)[pb.BOTH].config.horizon, robot.nu))
+    outs = {}
+    for share in (True, False):
+        ctrl = pb.controllers(biped, share_load=share)[pb.BOTH]
+        params = ctrl.make_params(goal=home)
+        state = ctrl.init(params, q, jax.random.key(0))
+        outs[share] = ctrl.inspect(params, state, q, qd, u)
+    np.testing.assert_allclose(outs[True].q, outs[False].q, atol=2e-5)
+    np.testing.assert_allclose(outs[True].fz, outs[False].fz, rtol=1e-4)  # the total's
+    assert float(jnp.max(outs[False].terms["unilateral"])) > 1.0
+    assert float(jnp.max(outs[True].terms["unilateral"])) == 0.0
+
+
 def test_task_terms_lifted_foot(biped):
     """One foot down: the lifted foot's target error is where its site is from the target."""
     robot = biped.on("l")

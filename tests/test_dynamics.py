@@ -499,3 +499,33 @@ def test_generalised_force_enters_as_torque_and_keeps_the_contact(robots):
                 np.testing.assert_allclose(still.qdd, 0.0, atol=1e-9)
             with pytest.raises(ValueError, match=r"force has shape \(2,\)"):
                 mj.contact_dynamics(robot, q[0], qd[0], tau[0], force=np.zeros(2))
+
+
+@pytest.mark.parametrize("name", ["planar_biped", "planar_leg_free"])
+def test_internal_torque_moves_the_wrench_not_the_robot(robots, name):
+    """The internal torque of a wrench change: the same acceleration, the wrench moved by
+    its internal part, which the unactuated dofs do not feel (MuJoCo C's Jacobians:
+    ``B d_tau + Jc^T d_lam = 0``); one flat foot on a floating base has no internal part."""
+    robot = robots[(name, "float64")]
+    q, qd, _ = random_states(robot, 4, seed=3, spread=0.1)
+    rng = np.random.default_rng(5)
+    m = robot.mj_model
+    with jax.enable_x64(True):
+        for i in range(len(q)):
+            tau = rng.normal(size=robot.nu)
+            dw = rng.normal(size=robot.nc) * 20.0
+            qi, qdi = jnp.asarray(q[i]), jnp.asarray(qd[i])
+            d_tau, d_lam = map(np.asarray, mj.dynamics.internal_torque(robot, qi, qdi, dw))
+            if name == "planar_leg_free":
+                assert np.max(np.abs(d_tau)) < 1e-9 and np.max(np.abs(d_lam)) < 1e-9
+                continue
+            assert np.max(np.abs(d_lam)) > 1.0  # two feet: a part of it is internal
+            a = mj.contact_dynamics(robot, qi, qdi, jnp.asarray(tau))
+            b = mj.contact_dynamics(robot, qi, qdi, jnp.asarray(tau + d_tau))
+            assert _rel(np.asarray(b.qdd), np.asarray(a.qdd)) < 1e-9
+            np.testing.assert_allclose(b.wrench, np.asarray(a.wrench) + d_lam, atol=1e-8)
+            _, _, Jc = _mujoco_terms(robot, q[i], qd[i])
+            gen = robot.B @ d_tau + Jc.T @ d_lam
+            assert np.max(np.abs(gen)) < 1e-8 * max(1.0, np.max(np.abs(Jc.T @ d_lam)))
+            free = [j for j in range(m.nv) if not np.any(robot.B[j])]
+            assert np.max(np.abs((Jc.T @ d_lam)[free])) < 1e-8

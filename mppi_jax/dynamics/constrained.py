@@ -60,6 +60,7 @@ __all__ = [
     "contact_dynamics",
     "step",
     "static_torques",
+    "internal_torque",
     "contact_frame",
     "com_and_frames",
     "validate_state",
@@ -384,6 +385,57 @@ def static_torques(
     _check_force(robot, force)
     _check_mask(robot, contact_mask)
     return _static_torques(robot, q, force, contact_mask)
+
+
+def internal_torque(
+    robot: Robot, q: jax.Array, qd: jax.Array, dwrench: jax.Array, contact_mask=None
+) -> tuple[jax.Array, jax.Array]:
+    """The torque change that moves the contact wrench by ``dwrench`` without moving the robot.
+
+    Where more contact rows than the unactuated dofs need hold the robot (two flat feet on
+    a floating base, four point feet), part of the contact wrench is internal: the feet
+    push against each other or share the load differently while the body moves exactly as
+    before. Of ``dwrench`` only that part is reachable by the torques alone: the part that
+    the unactuated dofs feel (a change of the whole-body wrench, which only a change of the
+    motion gives) is projected out, and the rest, ``d_lam``, needs ``B d_tau = -Jc^T d_lam``
+    (the equations of motion ``M qdd + h = B tau + Jc^T lam`` and the contact condition
+    hold with the same ``qdd``). With no redundant rows (one flat foot on the planar legs)
+    the internal part is empty and both are zero.
+
+    Args:
+      robot: the robot.
+      q: positions ``(nq,)``.
+      qd: velocities ``(nv,)`` (``Jc`` is taken from the terms at ``(q, qd)``, which a
+        rollout step computes anyway).
+      dwrench: the asked change of the contact wrench ``(nc,)``.
+      contact_mask: optional ``(n_sites,)`` sites in contact: a lifted site's rows get none.
+
+    Returns:
+      ``(d_tau, d_lam)``: the torque change ``(nu,)`` and the wrench change ``(nc,)`` it gives.
+    """
+    _check(robot, q=q, qd=qd)
+    if jnp.shape(dwrench) != (robot.nc,):
+        raise ValueError(
+            f"dwrench has shape {jnp.shape(dwrench)}; {robot.name} needs ({robot.nc},)."
+        )
+    _check_mask(robot, contact_mask)
+    Jc = _rigid_body_terms(robot, q, qd).Jc
+    B = np.asarray(robot.B)
+    unact = np.flatnonzero(~np.any(B != 0.0, axis=1))
+    dw = dwrench
+    if contact_mask is not None:
+        rows = _row_mask(robot, contact_mask, Jc.dtype)
+        Jc, dw = Jc * rows[:, None], dw * rows
+    unrolled = robot.linalg == "unrolled"
+    mm = la.matmul if unrolled else jnp.matmul
+    if unact.size:
+        A = Jc[:, unact].T  # (n_unact, nc): what the unactuated dofs feel of a wrench
+        G = mm(A, A.T)
+        G = G + (1e-12 * jnp.trace(G) + 1e-30) * jnp.eye(unact.size, dtype=G.dtype)
+        y = la.solve_spd(G, mm(A, dw)) if unrolled else jsl.solve(G, mm(A, dw), assume_a="pos")
+        dw = dw - mm(A.T, y)
+    d_tau = -mm(jnp.asarray(np.linalg.pinv(B), Jc.dtype), mm(Jc.T, dw))
+    return d_tau, dw
 
 
 def com_and_frames(robot: Robot, q: jax.Array) -> tuple[jax.Array, tuple]:

@@ -140,22 +140,26 @@ class BipedLog(NamedTuple):
 
 
 @functools.lru_cache(maxsize=8)
-def _controllers(biped: Biped, num_samples: int, horizon: int | None):
+def _controllers(biped: Biped, num_samples: int, horizon: int | None, share_load: bool = True):
     out = {}
     for support in (BOTH,) + biped.feet:
-        task = biped_task(biped, support)
+        task = biped_task(biped, support, share_load=share_load)
         out[support] = make_controller(
             biped, support, task, num_samples=num_samples, horizon=horizon
         )
     return out
 
 
-def controllers(biped: Biped, *, num_samples: int = 100, horizon: int | None = None) -> dict:
+def controllers(
+    biped: Biped, *, num_samples: int = 100, horizon: int | None = None, share_load: bool = True
+) -> dict:
     """One controller per contact set (``"both"`` and each foot), the family's defaults.
 
-    Cached: building them again compiles nothing new.
+    ``share_load``: both feet down, the model sets how the feet share the load (see
+    :func:`~mppi_jax.robots.planar_biped.tasks.biped_task`). Cached: building them again
+    compiles nothing new.
     """
-    return _controllers(biped, int(num_samples), horizon)
+    return _controllers(biped, int(num_samples), horizon, bool(share_load))
 
 
 def _stance_x(biped: Biped, foot: str) -> float:
@@ -250,10 +254,12 @@ def run_biped(
     pushes=(),
     error=None,
     sensing=None,
+    share_load: bool = True,
 ) -> BipedLog:
     """Runs the phases in closed loop on the MuJoCo C plant, from the stance keyframe.
 
-    Each phase runs the controller of its contact set (:func:`controllers`) with the
+    Each phase runs the controller of its contact set (:func:`controllers`, with
+    ``share_load`` as given) with the
     biped task's parameters for it (``weights`` and ``settings`` override the defaults in
     every phase). The episode stops early, with ``failed`` saying why, where a phase waiting
     for its condition runs out of time or the base falls below half its height.
@@ -283,7 +289,7 @@ def run_biped(
             raise ValueError(f"phase {p.name!r}: 'touchdown' needs one foot down.")
         if not (p.duration > 0 and math.isfinite(p.duration)):
             raise ValueError(f"phase {p.name!r}: duration={p.duration!r} must be > 0.")
-    ctrls = controllers(biped, num_samples=num_samples, horizon=horizon)
+    ctrls = controllers(biped, num_samples=num_samples, horizon=horizon, share_load=share_load)
     robot0 = biped.double
     dt = float(ctrls[BOTH].config.dt)
     sub = num_substeps(robot0, dt)

@@ -16,6 +16,18 @@ form, ``|fx| - mu fz``, finite as its load goes to zero) and terms of the biped'
   pull stays as the load comes near zero. Its normal-force floor ``fz_min`` is scaled by
   ``1 - unload`` as well: a foot being unloaded may carry nothing. This is the weight
   shift before a foot is lifted;
+- both feet down, the load shared by the lever rule (``allocate``, unless a foot is being
+  unloaded): two flat feet on a floating base are a closed chain, and of the six torques
+  only three set the motion; the other three only move load between the feet. Sampled
+  joint by joint, the split wanders: after a push forward both feet's centres of pressure
+  went to their toes with the load still half on the rear foot, the feet rolled, and the
+  model's best plans let the rear foot pull. So every rollout step's torque is moved by the
+  internal torque (:func:`mppi_jax.dynamics.internal_torque`) that gives this split with
+  the same motion: each foot's centre of pressure at its sole's middle where the total's
+  place allows (the load in proportion to the total's distance from the other foot's
+  middle), else the lighter foot keeping ``fz_min`` and the two feet's margins to tipping
+  (``half sole x load - |moment about the middle|``) equal; the horizontal force in
+  proportion to the load (the same friction ratio on both);
 - one foot down, the lifted foot (its contact site) asked to a world target ``swing``
   ``(x, z)``: its position error, its velocity from a goal-seeking velocity (the base's
   gain and speed cap), and its pitch from the standing foot's (flat over flat ground).
@@ -115,8 +127,14 @@ def swing_frame(biped: Biped, stance: str, q: jax.Array, qd: jax.Array):
     return jnp.stack([p[0], p[2]]), jnp.stack([v[0], v[1]]), R
 
 
-def biped_task(biped: Biped, support: str = BOTH, *, zmp: str = "smooth") -> Task:
+def biped_task(
+    biped: Biped, support: str = BOTH, *, zmp: str = "smooth", share_load: bool = True
+) -> Task:
     """The biped's task on the contact set ``support`` (:data:`BOTH` or a foot's suffix).
+
+    With both feet down and ``share_load`` (the default), the task's ``allocate`` sets how
+    the feet share the contact wrench that the sampled torques give (the lever rule, see
+    the module's docstring): MPPI's samples choose the motion, the model the split.
 
     Returns:
       The :class:`mppi_jax.types.Task`. Its ``make_params(goal, swing=None, unload=None,
@@ -198,6 +216,58 @@ def biped_task(biped: Biped, support: str = BOTH, *, zmp: str = "smooth") -> Tas
             left = jnp.maximum(left, jnp.sqrt(la.small_sum(jnp.square(ps + vs / omega - row[2:4]))))
         return noise_from_left(c, left)
 
+    sole_mid = [0.5 * (h + t) for h, t in robot.soles] if double else []
+    sole_half = [0.5 * (t - h) for h, t in robot.soles] if double else []
+
+    def allocate(params, x, wrench, frames):
+        # Both feet down: the load shared by the lever rule. Each foot's centre of pressure
+        # at the middle of its sole where the total's allows (the load split in proportion
+        # to the total's distance from the other sole's middle), else every foot keeping
+        # fz_min and both centres of pressure the same fraction of their half-soles off
+        # their middles; the horizontal force in proportion to the load (the same friction
+        # ratio on both). The totals (forces, moment), hence the motion, are the sampled
+        # torque's. Off while a foot is being unloaded (the unload term asks for that).
+        c = params.cost
+        w = wrench6(robot, wrench)
+        fx, fz, my = w[:, 0], w[:, 2], w[:, 4]
+        px = [frames[i][0][0] for i in range(2)]
+        pz = [frames[i][0][2] for i in range(2)]
+        ax = [frames[i][1][0, 0] for i in range(2)]
+        mid = [px[i] + ax[i] * sole_mid[i] for i in range(2)]
+        half = [jnp.abs(ax[i]) * sole_half[i] for i in range(2)]
+        Fx, Fz = fx[0] + fx[1], fz[0] + fz[1]
+        M = sum(my[i] + pz[i] * fx[i] - px[i] * fz[i] for i in range(2))
+        lo = c.fz_min
+        use = (Fz > 2.0 * lo) & (jnp.max(params.unload) <= 0.0)
+        Fz_s = jnp.where(use, Fz, 1.0)
+        kappa = Fx / Fz_s
+        a = [mid[i] - kappa * pz[i] for i in range(2)]
+        f0 = jnp.clip((-M - Fz_s * a[1]) / (a[0] - a[1]), lo, Fz_s - lo)
+        f = [f0, Fz_s - f0]
+        # What is left of the moment once the loads are split: offsets of the centres of
+        # pressure from the sole middles, nu_i = f_i * offset_i, summing to V. Each foot
+        # tips when |nu_i| > half_i * f_i; the split keeps the smaller of the two margins
+        # as large as it can be (equal margins, or the lighter foot's centre of pressure
+        # at its middle where equal margins would put it on the other side).
+        V = -M - f[0] * a[0] - f[1] * a[1]
+        cap = [half[i] * f[i] for i in range(2)]
+        sgn = jnp.where(V >= 0.0, 1.0, -1.0)
+        m = 0.5 * (cap[0] + cap[1] - jnp.abs(V))
+        nu0 = sgn * (cap[0] - m)
+        nu1 = sgn * (cap[1] - m)
+        nu0, nu1 = (
+            jnp.where(cap[0] < m, 0.0, jnp.where(cap[1] < m, V, nu0)),
+            jnp.where(cap[0] < m, V, jnp.where(cap[1] < m, 0.0, nu1)),
+        )
+        nu = [nu0, nu1]
+        rows = []
+        for i, site_rows in enumerate(robot.contact_rows):
+            p_i = mid[i] + nu[i] / f[i]
+            new = {0: kappa * f[i], 2: f[i], 4: -(p_i - px[i]) * f[i]}
+            rows += [new.get(int(r), w[i, int(r)]) for r in site_rows]
+        target = jnp.stack(rows)
+        return jnp.where(use, target, wrench)
+
     def make_params(goal, swing=None, unload=None, weights=None, settings=None) -> BipedParams:
         g = check_array("goal", goal, (2,), dtype, "a finite base position (x, z) in metres")
         if swing is None:
@@ -241,4 +311,5 @@ def biped_task(biped: Biped, support: str = BOTH, *, zmp: str = "smooth") -> Tas
         evaluate=evaluate,
         observe=lambda q: base_xz(base, q),
         noise_scale=noise_scale,
+        allocate=allocate if double and share_load else None,
     )
