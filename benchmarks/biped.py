@@ -167,9 +167,6 @@ def stress_table(doc: dict, seeds, out: Path) -> str:
 
 
 def _tick(biped, home, out: Path, calls: int = 300) -> None:
-    phases = pb.goal_phases(biped, home, 1.5)
-    log = pb.run_biped(biped, phases, seed=0, pushes=(disturb.Push(PUSH_AT, (3.0, 0.0), PUSH_FOR),))
-    states = [(log.q[k], log.qd[k]) for k in range(0, len(log.t), max(1, len(log.t) // 30))]
     dt = np.dtype(biped.double.dtype)
     runs = {}
     for share in (True, False):
@@ -186,6 +183,11 @@ def _tick(biped, home, out: Path, calls: int = 300) -> None:
             "times": [],
             "compile_s": time.perf_counter() - t0,
         }
+    # States to tick at: a hold pushed forward (its controller compiled above).
+    phases = pb.goal_phases(biped, home, 1.5)
+    push = disturb.Push(PUSH_AT, (3.0, 0.0), PUSH_FOR)
+    log = pb.run_biped(biped, phases, seed=0, pushes=(push,))
+    states = [(log.q[k], log.qd[k]) for k in range(0, len(log.t), max(1, len(log.t) // 30))]
     for i in range(calls):
         q, qd = states[i % len(states)]
         for share in (True, False):
