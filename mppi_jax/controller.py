@@ -8,6 +8,7 @@ One control tick (200 Hz by default)::
                    samples u + eps, eps ~ N(0, (sigma * tau_max)^2)
                    rollout: T steps of the contact-consistent dynamics (Eq 3) under
                             tau_k = tau_ff + u_k, one lax.scan per sample, vmapped over N
+                            (moved within the internal forces by task.allocate, if any)
                    cost: the task's terms, weighted by name, at every step (+ its terminal
                          terms at the last)
              --> tau* = tau_ff + u_0,  (q_des, qd_des) = the Eq 3 step of (q, qd) under tau*

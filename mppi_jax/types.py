@@ -185,7 +185,8 @@ class Task(NamedTuple):
         down compiles nothing). None: every site in contact.
       allocate: optional ``allocate(params, x, wrench, frames) -> wrench``: where the
         contact set is redundant (two flat feet down), the split of the contact wrench the
-        task wants for the one that Eq 3 gives at state ``x`` (same shape ``(nc,)``). Every
+        task wants for the one that Eq 3 gives at state ``x`` (same shape ``(nc,)``;
+        ``frames`` are the contact frames at the tick's measured state). Every
         rollout step's torque and the command then move by the internal torque that gives
         that split with the same motion (:func:`mppi_jax.dynamics.internal_torque`), so that
         MPPI's samples choose the motion and the model sets how the feet share the load.
