@@ -262,8 +262,9 @@ def biped_task(
         nu = [nu0, nu1]
         rows = []
         for i, site_rows in enumerate(robot.contact_rows):
-            p_i = mid[i] + nu[i] / f[i]
-            new = {0: kappa * f[i], 2: f[i], 4: -(p_i - px[i]) * f[i]}
+            # The centre of pressure at mid_i + nu_i / f_i: a moment -(cop - x_i) f_i about
+            # the site (written without the division, finite at any load).
+            new = {0: kappa * f[i], 2: f[i], 4: -(mid[i] - px[i]) * f[i] - nu[i]}
             rows += [new.get(int(r), w[i, int(r)]) for r in site_rows]
         target = jnp.stack(rows)
         return jnp.where(use, target, wrench)
