@@ -222,11 +222,11 @@ def biped_task(
     def allocate(params, x, wrench, frames):
         # Both feet down: the load shared by the lever rule. Each foot's centre of pressure
         # at the middle of its sole where the total's allows (the load split in proportion
-        # to the total's distance from the other sole's middle), else every foot keeping
-        # fz_min and both centres of pressure the same fraction of their half-soles off
-        # their middles; the horizontal force in proportion to the load (the same friction
-        # ratio on both). The totals (forces, moment), hence the motion, are the sampled
-        # torque's. Off while a foot is being unloaded (the unload term asks for that).
+        # to the total's distance from the other sole's middle), else the lighter foot at
+        # fz_min and the two feet's margins to tipping equal (below); the horizontal force
+        # in proportion to the load (the same friction ratio on both). The totals (forces,
+        # moment), hence the motion, are the sampled torque's. Off while a foot is being
+        # unloaded (the unload term asks for that).
         c = params.cost
         w = wrench6(robot, wrench)
         fx, fz, my = w[:, 0], w[:, 2], w[:, 4]
@@ -242,7 +242,9 @@ def biped_task(
         Fz_s = jnp.where(use, Fz, 1.0)
         kappa = Fx / Fz_s
         a = [mid[i] - kappa * pz[i] for i in range(2)]
-        f0 = jnp.clip((-M - Fz_s * a[1]) / (a[0] - a[1]), lo, Fz_s - lo)
+        D = a[0] - a[1]  # the middles' distance: nonzero unless the feet stand side by side
+        D_s = jnp.where(jnp.abs(D) > 1e-6, D, 1e-6)
+        f0 = jnp.clip((-M - Fz_s * a[1]) / D_s, lo, Fz_s - lo)
         f = [f0, Fz_s - f0]
         # What is left of the moment once the loads are split: offsets of the centres of
         # pressure from the sole middles, nu_i = f_i * offset_i, summing to V. Each foot
