@@ -357,20 +357,29 @@ def make_controller(
             side.append(jnp.where(lo_on, one, zero) - jnp.where(hi_on, one, zero))
         return jnp.stack(held), jnp.stack(side)
 
-    def allocate(tparams, x, tau, frames, held, force, mask, dt_):
-        """``tau`` moved by the internal torque that gives the task's split of the wrench.
+    def allocated_step(tparams, x, tau, frames, held, force, mask, dt_):
+        """One Eq 3 step of ``tau`` moved onto the task's split of the wrench: ``(tau, x1, out)``.
 
-        The identity where the task has no ``allocate``. The motion is the sampled torque's
-        (up to the torque limits, which the moved torque is clipped to).
+        One contact solve: the moved torque differs from ``tau`` by an internal torque, so
+        the acceleration is ``tau``'s and the wrench moves by the internal part exactly
+        (Eq 3 is linear in the torque). The move is shortened, not clipped, where it would
+        pass a torque limit, so that this stays exact.
         """
-        if task.allocate is None:
-            return tau
         rate = 0.0 if held is None else 1.0 / dt_
         out = dynamics.contact_dynamics(robot, x.q, x.qd, tau, None, held, rate, force, mask)
         target = task.allocate(tparams, x, out.wrench, frames)
-        d_tau, _ = dynamics.internal_torque(robot, x.q, x.qd, target - out.wrench, mask)
+        d_tau, d_lam = dynamics.internal_torque(robot, x.q, x.qd, target - out.wrench, mask)
+        # A non-finite move (a singular pose) is no move: the torque as sampled goes on.
+        fine = la.all_finite(d_tau, d_lam)
+        d_tau, d_lam = jnp.where(fine, d_tau, 0.0), jnp.where(fine, d_lam, 0.0)
         lim_d = jnp.asarray(lim, tau.dtype)
-        return jnp.clip(tau + d_tau, lim_d[:, 0], lim_d[:, 1])
+        room = jnp.where(d_tau > 0.0, lim_d[:, 1] - tau, lim_d[:, 0] - tau)
+        frac = jnp.where(jnp.abs(d_tau) > 0.0, room / jnp.where(d_tau == 0.0, 1.0, d_tau), 1.0)
+        alpha = jnp.clip(jnp.min(frac), 0.0, 1.0)
+        out = out._replace(wrench=out.wrench + alpha * d_lam)
+        qd1 = x.qd + dt_ * out.qdd
+        x1 = State(q=dynamics.manifold.integrate(robot, x.q, qd1, dt_), qd=qd1)
+        return tau + alpha * d_tau, x1, out
 
     def body_fn(ctx, with_stops: bool, terms_out: bool):
         tparams, tau_ff, frames, held, side, force, mask = ctx
@@ -381,16 +390,12 @@ def make_controller(
             u_k, k, ref_k = inp
             tau = jnp.clip(tau_ff + u_k, lo, hi)
             stops = held if with_stops else None
-            tau = allocate(tparams, x, tau, frames, stops, force, mask, step_dt)
-            x1, out = dynamics.step(
-                robot,
-                x,
-                tau,
-                step_dt,
-                held=held if with_stops else None,
-                force=force,
-                contact_mask=mask,
-            )
+            if task.allocate is None:
+                x1, out = dynamics.step(
+                    robot, x, tau, step_dt, held=stops, force=force, contact_mask=mask
+                )
+            else:
+                tau, x1, out = allocated_step(tparams, x, tau, frames, stops, force, mask, step_dt)
             cq = contact_quantities(robot, out.wrench, frames, mask)
             s = Step(k, x1, out, cq, u_k, tau, side if with_stops else None, frames)
             stage = task.stage_cost(tparams, ref_k, s)
@@ -530,11 +535,13 @@ def make_controller(
         u0 = jnp.where(good, u0, 0.0)
         ff_ok = la.all_finite(tau_ff)
         tau_star = jnp.clip(jnp.where(ff_ok, tau_ff, 0.0) + u0, lim_d[:, 0], lim_d[:, 1])
-        if task.allocate is not None:
-            moved = allocate(tparams, x0, tau_star, frames, held, force, mask, dt)
-            tau_star = jnp.where(la.all_finite(moved), moved, tau_star)
         # The prediction behind q_des uses the same model as the rollouts.
-        x1, out = dynamics.step(robot, x0, tau_star, dt, held=held, force=force, contact_mask=mask)
+        if task.allocate is None:
+            x1, out = dynamics.step(
+                robot, x0, tau_star, dt, held=held, force=force, contact_mask=mask
+            )
+        else:
+            tau_star, x1, out = allocated_step(tparams, x0, tau_star, frames, held, force, mask, dt)
         pred_ok = la.all_finite(x1.q, x1.qd)
         q_des = jnp.where(pred_ok, x1.q, x0.q)
         qd_des = jnp.where(pred_ok, x1.qd, jnp.zeros_like(x0.qd))
