@@ -117,7 +117,7 @@ def main(argv=None):
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
     p.add_argument(
         "--cases",
-        nargs="+",
+        nargs="*",
         default=[c for c in POSES if c not in UNREACHABLE],
         choices=list(POSES),
     )
@@ -127,11 +127,16 @@ def main(argv=None):
     p.add_argument("--samples", type=int, default=None)
     p.add_argument("--plant", default="c", choices=("c", "mjx"), help="the pose cases' plant")
     p.add_argument("--batch", type=int, default=65, help="mjx: episodes per program")
+    p.add_argument(
+        "--no-share-load",
+        action="store_true",
+        help="the torques as sampled (no least-squares split of the feet's loads)",
+    )
     p.add_argument("--out", default="benchmarks/results/quadruped/pose.md")
     a = p.parse_args(argv)
 
     robot = qp.load_quadruped()
-    task = qp.pose_task(robot)
+    task = qp.pose_task(robot, share_load=not a.no_share_load)
     ctrl = qp.make_controller(robot, task, num_samples=a.samples)
     rows = []
     runs = []

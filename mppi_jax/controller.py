@@ -129,6 +129,11 @@ class ControllerConfig:
         part of ``d`` that moves the robot is seen (the ground takes the rest). Keep it
         longer than the horizon (``d`` is held constant over a rollout) and shorter than
         the settling time asked for.
+      zero_samples: how many of the ``N`` samples are no correction at all (the holding
+        torque alone) instead of the warm-started mean plus noise (0: none, the seed's
+        sampler; :attr:`mppi_jax.mppi.MPPIConfig.zero_samples`). Where the mean has drifted
+        to corrections that every sample around it makes worse, that sample's weight
+        pulls it back.
     """
 
     num_samples: int = 100
@@ -141,6 +146,7 @@ class ControllerConfig:
     sample_devices: int | None = 1
     rollout: str = "auto"
     observer_time: float | None = None
+    zero_samples: int = 0
 
     def __post_init__(self):
         _int_at_least("num_samples", self.num_samples, 1)
@@ -185,6 +191,12 @@ class ControllerConfig:
             raise ValueError(
                 f"observer_time={o!r} must be a finite number >= dt={self.dt} [s] (e.g. 0.25), "
                 "or None (no disturbance observer)."
+            )
+        _int_at_least("zero_samples", self.zero_samples, 0)
+        if self.zero_samples >= self.num_samples:
+            raise ValueError(
+                f"zero_samples={self.zero_samples} must be less than num_samples="
+                f"{self.num_samples}: the others carry the noise."
             )
 
 
@@ -331,6 +343,7 @@ def make_controller(
         temperature_scale="relative",
         sample_mesh=_sample_mesh(config),
         shift_fraction=min(1.0, dt / step_dt),
+        zero_samples=config.zero_samples,
     )
     dtype = robot.dtype
     tau_max = np.max(np.abs(robot.tau_limits), axis=1)

@@ -134,6 +134,11 @@ class MPPIConfig:
       shift_fraction: how far :func:`step`'s warm start advances the mean per call, in
         control steps (1: drop the first step; ``1 / k`` where a step of the sequence lasts
         ``k`` calls: the sequence is advanced by linear interpolation between its steps).
+      zero_samples: how many of the ``N`` samples are the zero control sequence (clipped
+        into the limits) instead of the mean plus noise (0: none, the standard sampler).
+        The warm-started mean is a sum of noisy updates and can drift where every sample
+        around it costs more than no control at all; a zero sample among them lets the
+        weights pull the mean back (its weight is large exactly when it is the best).
 
     Raises:
       ValueError: if ``num_samples``, ``horizon`` or ``nu`` is not a positive int (bools are
@@ -151,6 +156,7 @@ class MPPIConfig:
     temperature_scale: str = "absolute"
     sample_mesh: jax.sharding.Mesh | None = None
     shift_fraction: float = 1.0
+    zero_samples: int = 0
 
     def __post_init__(self):
         for name in ("num_samples", "horizon", "nu"):
@@ -192,6 +198,17 @@ class MPPIConfig:
                 f"step the warm start advances per call (1: a whole step)."
             )
         object.__setattr__(self, "shift_fraction", float(f))
+        z = self.zero_samples
+        if (
+            isinstance(z, bool)
+            or not isinstance(z, (int, np.integer))
+            or not 0 <= z < self.num_samples
+        ):
+            raise ValueError(
+                f"zero_samples={z!r} must be an int from 0 to num_samples - 1 "
+                f"({self.num_samples - 1}): how many samples are the zero control."
+            )
+        object.__setattr__(self, "zero_samples", int(z))
         mesh = self.sample_mesh
         if mesh is not None:
             if not isinstance(mesh, jax.sharding.Mesh):
@@ -508,8 +525,9 @@ def sample(
 
     Returns:
       ``(eps, controls)``, both ``(N, T, nu)`` in the dtype of ``mean``:
-      ``controls = clip(mean + sigma * z, u_min, u_max)`` with ``z ~ N(0, I)``, and the
-      effective noise ``eps = controls - mean`` (so the update respects the limits).
+      ``controls = clip(mean + sigma * z, u_min, u_max)`` with ``z ~ N(0, I)`` (the first
+      ``config.zero_samples`` of them ``clip(0, u_min, u_max)`` instead), and the effective
+      noise ``eps = controls - mean`` (so the update respects the limits).
 
     Raises:
       ValueError: if ``mean`` is not ``(T, nu)``.
@@ -520,6 +538,9 @@ def sample(
     mean = jnp.asarray(mean)
     z = jax.random.normal(key, (N, T, nu), dtype=mean.dtype)
     controls = _clip(mean + jnp.asarray(params.sigma, mean.dtype) * z, params)
+    if config.zero_samples:
+        first = (jnp.arange(N) < config.zero_samples)[:, None, None]
+        controls = jnp.where(first, _clip(jnp.zeros_like(mean), params)[None], controls)
     return controls - mean, controls
 
 

@@ -380,6 +380,10 @@ def test_no_observer_keeps_the_estimate_zero(rail):
         mj.ControllerConfig(observer_time=0.001)
     with pytest.raises(ValueError, match="observer_time=nan"):
         mj.ControllerConfig(observer_time=float("nan"))
+    with pytest.raises(ValueError, match="zero_samples=100 must be less than num_samples=100"):
+        mj.ControllerConfig(zero_samples=100)
+    with pytest.raises(ValueError, match="zero_samples=-1"):
+        mj.ControllerConfig(zero_samples=-1)
     # The family's defaults: the pendulum time constant at the stance.
     t_p = 1.0 / planar_leg.defaults.pendulum(robot)[2]
     assert ctrl.config.observer_time == pytest.approx(t_p)

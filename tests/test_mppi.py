@@ -219,6 +219,28 @@ def test_samples_and_mean_respect_limits(configs, weighting):
     assert np.all(new_mean_o <= hi.astype(np.float32))
 
 
+def test_zero_samples_pull_a_drifted_mean_back():
+    """The first ``zero_samples`` samples are the zero control clipped into the limits, the
+    others the plain sampler's; where the mean has drifted from an optimum at zero and
+    every noisy sample costs more, the zero sample's weight brings it back, which the plain
+    sampler's update does not."""
+    plain = mppi.MPPIConfig(N, T, NU)
+    zero = mppi.MPPIConfig(N, T, NU, zero_samples=2)
+    params = mppi.make_params(zero, sigma=0.1, temperature=0.1, u_min=[0.2, -1, -1], u_max=1)
+    mean = jnp.full((T, NU), 0.8)
+    eps0, c0 = mppi.sample(plain, params, mean, KEY(4))
+    eps1, c1 = mppi.sample(zero, params, mean, KEY(4))
+    np.testing.assert_array_equal(c1[2:], c0[2:])
+    np.testing.assert_allclose(c1[:2], np.broadcast_to([0.2, 0.0, 0.0], (2, T, NU)))
+    np.testing.assert_allclose(eps1, c1 - mean, atol=1e-7)
+
+    costs = lambda c: jnp.sum(jnp.square(c - jnp.asarray([0.2, 0.0, 0.0])), axis=2)  # noqa: E731
+    new0, *_ = mppi.update(plain, params, mppi.init(plain, mean, KEY(0)), eps0, costs(c0))
+    new1, *_ = mppi.update(zero, params, mppi.init(zero, mean, KEY(0)), eps1, costs(c1))
+    assert np.max(np.abs(np.asarray(new1) - [0.2, 0.0, 0.0])) < 0.01
+    assert np.min(np.abs(np.asarray(new0) - [0.2, 0.0, 0.0])) > 0.4
+
+
 # ---------------------------------------------------------------- 5. non-finite costs
 
 
@@ -280,6 +302,9 @@ def test_all_nan_leaves_mean_unchanged(configs, steps, weighting):
         ({"num_samples": 2.5}, "num_samples=2.5"),
         ({"weighting": "bogus"}, "weighting='bogus'"),
         ({"optimizer": "adam"}, "optimizer='adam'"),
+        ({"zero_samples": 100}, "zero_samples=100"),
+        ({"zero_samples": -1}, "zero_samples=-1"),
+        ({"zero_samples": True}, "zero_samples=True"),
     ],
 )
 def test_config_validation(kwargs, match):

@@ -405,6 +405,63 @@ def test_shift_for_puts_the_com_inside_the_three_feet(robot64):
         assert np.linalg.norm(_closest_in_triangle(com0, tri, 0.03) - com0) > 0.01
 
 
+@pytest.mark.parametrize("mask", [(1, 1, 1, 1), (1, 1, 0, 1)])
+def test_load_shared_by_least_squares(robot64, mask):
+    """The pose task's split of the contact wrench: the same total force and moment, no
+    load on a lifted foot or on one fully unloaded, half the share on one half unloaded, the
+    least-squares split of the totals (any internal force added makes it larger); and the
+    internal torque that gives it leaves the motion as it was (MuJoCo C's Jacobians)."""
+    robot = robot64
+    task = qp.pose_task(robot)
+    q, qd, tau = _states(robot, 3, seed=7, spread=0.1)
+    rng = np.random.default_rng(2)
+    m = robot.mj_model
+    with jax.enable_x64(True):
+        for i in range(len(q)):
+            qi, qdi = jnp.asarray(q[i]), jnp.asarray(qd[i])
+            frames = mj.dynamics.contact_frame(robot, qi)
+            pos = np.array([np.asarray(p) for p, _ in frames])
+            on = np.asarray(mask, float)
+            wrench = rng.normal(size=12) * 20.0 * np.repeat(on, 3)
+            for unload in (np.zeros(4), np.eye(4)[0], 0.5 * np.eye(4)[1]):
+                params = task.make_params(contact=mask, unload=unload)
+                got = np.asarray(task.allocate(params, None, jnp.asarray(wrench), frames))
+                f, g = wrench.reshape(4, 3), got.reshape(4, 3)
+                np.testing.assert_allclose(g.sum(0), f.sum(0), atol=1e-9)
+                np.testing.assert_allclose(
+                    np.cross(pos, g).sum(0), np.cross(pos, f).sum(0), atol=1e-9
+                )
+                w = on * (1.0 - unload)
+                assert np.all(np.abs(g[w == 0]) < 1e-12)
+                # The least-squares split: minimal sum |f_i|^2 / w_i among those with the
+                # same totals (an internal force keeps the totals).
+                A = np.vstack([np.hstack([np.eye(3)] * 4), np.hstack([_cross(p) for p in pos])])
+                A = A * np.repeat(w > 0, 3)[None, :]
+                null = np.linalg.svd(A)[2][np.linalg.matrix_rank(A) :].T
+                free = np.repeat(w > 0, 3)
+                scale = np.repeat(w, 3)[free]
+                best = np.sum(got[free] ** 2 / scale)
+                for _ in range(5):
+                    extra = null @ rng.normal(size=null.shape[1])
+                    extra[~free] = 0.0  # still internal: those columns of A are 0
+                    assert np.sum((got + extra)[free] ** 2 / scale) >= best - 1e-9
+                # Reached by torques alone, with the same acceleration.
+                d_tau, d_lam = mj.dynamics.internal_torque(
+                    robot, qi, qdi, jnp.asarray(got - wrench), jnp.asarray(on)
+                )
+                t0 = jnp.asarray(tau[i])
+                a = mj.contact_dynamics(robot, qi, qdi, t0, contact_mask=jnp.asarray(on))
+                b = mj.contact_dynamics(robot, qi, qdi, t0 + d_tau, contact_mask=jnp.asarray(on))
+                np.testing.assert_allclose(np.asarray(b.qdd), np.asarray(a.qdd), atol=1e-8)
+                moved = np.asarray(a.wrench) + np.asarray(d_lam)
+                np.testing.assert_allclose(np.asarray(b.wrench), moved, atol=1e-8)
+                assert m.nv == 18
+
+
+def _cross(r):
+    return np.array([[0.0, -r[2], r[1]], [r[2], 0.0, -r[0]], [-r[1], r[0], 0.0]])
+
+
 @pytest.mark.slow
 def test_pose_goal_on_the_mujoco_plant(robot32):
     """The trunk 3 cm forward on MuJoCo's C plant: within 1 cm and 0.02 rad by 3 s and from
@@ -415,6 +472,28 @@ def test_pose_goal_on_the_mujoco_plant(robot32):
     log = qp.run_quadruped(ctrl, params, duration=3.5)
     m = qp.pose_metrics(log, settle=3.0)
     assert m["success"], m
+
+
+@pytest.mark.slow
+def test_a_foot_lifted_and_put_back_on_the_mujoco_plant(robot32):
+    """The rear right foot unloaded, lifted 3 cm and held on three feet, then put back, on
+    MuJoCo's C plant (the family's defaults, seed 0, a 1 s hold): the foot within 1 cm of
+    its height over the hold, the three feet down loaded all along, no slip of 2 mm, the
+    foot down again and loaded at the end."""
+    task = qp.pose_task(robot32)
+    ctrl = qp.make_controller(robot32, task)
+    params = ctrl.make_params()
+    foot = qp.LEGS.index("RR")
+    schedule, phases = qp.lift_schedule(robot32, params, foot, t_hold=1.0, config=ctrl.config)
+    log = qp.run_quadruped(ctrl, params, duration=4.0, schedule=schedule)
+    start = {p.name: p.start for p in phases}
+    hold = (log.t >= start["lift"] + 0.5) & (log.t < start["lower"])
+    up = log.foot[hold, foot, 2] - log.foot[0, foot, 2]
+    assert np.all(np.abs(up - 0.03) < 0.01), (up.min(), up.max())
+    others = [i for i in range(4) if i != foot]
+    assert log.fz[:, others].min() > 0.0
+    assert log.slip.max() < 0.002 and log.other_contacts.max() == 0 and log.ok.all()
+    assert "down" in start and log.fz[-1, foot] > qp.episode.DOWN_FZ
 
 
 @pytest.mark.slow

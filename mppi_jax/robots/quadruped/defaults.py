@@ -14,6 +14,11 @@
 - A disturbance observer of 0.25 s (``observer_time``), as the legs have: the plant's feet
   are spheres that roll and sink a millimetre into a soft floor, the model's are points
   held still; the observer takes out the steady part of that difference.
+- One of the ``N`` samples is no correction at all (``zero_samples=1``): the holding
+  torque alone. With twelve joints the warm-started mean drifts (a sum of noisy updates)
+  to corrections that cost more than none while every sample around it costs more still
+  (on three feet the trunk then walks off its triangle: ``docs/quadruped.md``). The zero
+  sample's weight pulls the mean back exactly when it is the best.
 - Joint stops are off in the rollouts (``joint_stops="off"``): the pose task keeps the
   joints inside their ranges by a cost, and the held-joint branch would compile the whole
   rollout twice.
@@ -31,6 +36,7 @@ __all__ = [
     "ROLLOUT_DT",
     "TEMPERATURE",
     "OBSERVER_TIME",
+    "ZERO_SAMPLES",
     "default_config",
     "make_controller",
 ]
@@ -43,6 +49,8 @@ ROLLOUT_DT = 0.01
 TEMPERATURE = 0.2
 #: The disturbance observer's time constant [s].
 OBSERVER_TIME = 0.25
+#: Samples that are no correction at all (the holding torque alone).
+ZERO_SAMPLES = 1
 
 
 def default_config(robot: Robot, **overrides) -> ControllerConfig:
@@ -54,6 +62,7 @@ def default_config(robot: Robot, **overrides) -> ControllerConfig:
         "rollout_dt": ROLLOUT_DT,
         "joint_stops": "off",
         "observer_time": OBSERVER_TIME,
+        "zero_samples": ZERO_SAMPLES,
     }
     cfg.update({k: v for k, v in overrides.items() if v is not None})
     return ControllerConfig(**cfg)

@@ -26,7 +26,7 @@ import numpy as np
 from mppi_jax.robot import Robot
 from mppi_jax.robots.planar_biped.biped import joint_inertia
 
-__all__ = ["Phase", "shift_for", "lift_schedule"]
+__all__ = ["Phase", "shift_for", "zmp_scatter", "lift_margin", "lift_schedule"]
 
 
 class Phase(NamedTuple):
@@ -131,16 +131,80 @@ def shift_for(robot: Robot, foot: int, margin: float = 0.03, q=None):
     return shift, x
 
 
+def zmp_scatter(robot: Robot, q, step_sigma, contact_mask=None) -> np.ndarray:
+    """How far one rollout step's torque noise moves the ZMP, its std ``(x, y)`` [m].
+
+    The noise ``step_sigma`` ``(nu,)`` [N m] (each joint's, independent) accelerates the
+    CoM through the contact-consistent dynamics of the feet in ``contact_mask`` (Eq 3's
+    ``Mc^-1 = M^-1 - M^-1 Jc^T (Jc M^-1 Jc^T)^-1 Jc M^-1``, from MuJoCo C at ``q``); a CoM
+    acceleration ``a`` puts the ZMP ``z a / g`` behind it (``z`` the CoM's height over the
+    feet). The CoM's part only: the trunk's angular momentum moves it too.
+    """
+    m = robot.mj_model
+    d = mujoco.MjData(m)
+    d.qpos[:] = np.asarray(q, float)
+    mujoco.mj_forward(m, d)
+    M = np.zeros((m.nv, m.nv))
+    mujoco.mj_fullM(m, d, M)
+    mask = np.ones(len(robot.contact_sites)) if contact_mask is None else contact_mask
+    rows = []
+    for s, on in zip(robot.contact_sites, mask):
+        if on:
+            jp = np.zeros((3, m.nv))
+            mujoco.mj_jacSite(m, d, jp, None, s)
+            rows.append(jp)
+    J = np.vstack(rows)
+    Mi = np.linalg.inv(M)
+    Mc = Mi - Mi @ J.T @ np.linalg.pinv(J @ Mi @ J.T) @ J @ Mi
+    Jcom = np.zeros((3, m.nv))
+    mujoco.mj_jacSubtreeCom(m, d, Jcom, 1)
+    A = Jcom @ Mc @ robot.B * np.asarray(step_sigma, float)[None, :]
+    feet_z = np.mean([d.site_xpos[s][2] for s, on in zip(robot.contact_sites, mask) if on])
+    z = d.subtree_com[1][2] - feet_z
+    gravity = float(-m.opt.gravity[2])
+    return z / gravity * np.sqrt(np.sum(A[:2] ** 2, axis=1))
+
+
+def lift_margin(robot: Robot, params, foot: int, config=None) -> float:
+    """How far inside the other three feet's triangle the CoM goes before ``foot`` lifts [m].
+
+    The task's ``zmp_margin`` plus the farthest the samples' noise throws the ZMP beyond
+    the mean's: ``sqrt(2 ln(N T))`` (the expected largest of the ``N T`` draws of a tick)
+    times :func:`zmp_scatter` on the three feet. Less, and the ZMP term, which only the
+    samples thrown towards the near edge pay, favours the samples that accelerate the CoM
+    towards it (the ZMP moves against the acceleration): the mean walks off the triangle.
+
+    Args:
+      robot: the quadruped.
+      params: the controller's parameters (``sigma`` and the task's ``zmp_margin``).
+      foot: the foot to lift.
+      config: the controller's :class:`mppi_jax.ControllerConfig` (default the family's).
+    """
+    from mppi_jax.robots.quadruped.defaults import default_config
+
+    cfg = default_config(robot) if config is None else config
+    step_dt = cfg.dt if cfg.rollout_dt is None else cfg.rollout_dt
+    tau_max = np.max(np.abs(robot.tau_limits), axis=1)
+    step_sigma = np.asarray(params.sigma, float) * tau_max * np.sqrt(cfg.dt / step_dt)
+    mask = 1.0 - np.eye(len(robot.contact_sites))[foot]
+    zmp_margin = float(params.task.zmp_margin)
+    _, q = shift_for(robot, foot, zmp_margin)
+    spread = float(np.max(zmp_scatter(robot, q, step_sigma, mask)))
+    return zmp_margin + np.sqrt(2.0 * np.log(cfg.num_samples * cfg.horizon)) * spread
+
+
 def lift_schedule(
     robot: Robot,
     params,
     foot: int,
     *,
     height: float = 0.03,
-    margin: float = 0.03,
+    margin: float | None = None,
+    config=None,
     t_shift: float = 1.0,
     t_unload: float = 0.5,
     t_hold: float = 5.0,
+    t_swing: float = 0.5,
     touch: float = 0.002,
 ):
     """A :func:`mppi_jax.robots.quadruped.run_quadruped` schedule that lifts ``foot``.
@@ -150,10 +214,14 @@ def lift_schedule(
       params: the controller's parameters at the start (the pose task's, four feet down).
       foot: index of the foot to lift (into ``robot.contact_sites``).
       height: how high to lift it [m].
-      margin: how far inside the three feet's triangle the CoM goes first [m].
+      margin: how far inside the three feet's triangle the CoM goes first [m] (None:
+        :func:`lift_margin`, from the sampling noise).
+      config: the controller's :class:`mppi_jax.ControllerConfig` (for :func:`lift_margin`;
+        default the family's).
       t_shift: time for the trunk's shift [s].
       t_unload: time to unload the foot [s].
       t_hold: time on three feet with the foot up [s].
+      t_swing: time the foot's target takes to go up, and again to go down [s].
       touch: the plant's foot this close to where it stood counts as down again [m].
 
     Returns:
@@ -162,8 +230,20 @@ def lift_schedule(
     """
     task = params.task
     dtype = task.goal_pos.dtype
-    shift, _ = shift_for(robot, foot, margin)
+    if margin is None:
+        margin = lift_margin(robot, params, foot, config)
     _, feet = _com_and_feet(robot, robot.q0)
+    tri = np.delete(feet[:, :2], foot, axis=0)
+    sides = [np.linalg.norm(tri[i] - tri[(i + 1) % 3]) for i in range(3)]
+    half = 0.5 * sum(sides)
+    inradius = np.sqrt(half * np.prod([half - a for a in sides])) / half
+    if not margin < inradius:
+        raise ValueError(
+            f"margin={margin:.4f} m: the CoM cannot be that far inside the other feet's "
+            f"triangle (its inradius is {inradius:.4f} m); lower the sampling noise "
+            "(sigma) or the samples, or pass a smaller margin."
+        )
+    shift, _ = shift_for(robot, foot, margin)
     home = feet[foot]
     goal0 = np.asarray(task.goal_pos, dtype=float)
     n = len(robot.contact_sites)
@@ -191,14 +271,21 @@ def lift_schedule(
         swing = np.zeros((n, 3))
         if k == 0:
             return put(p, goal_pos=shifted)
-        if abs(t - t1) < 1e-9:
-            return put(p, unload=one)
+        if t1 - 1e-9 <= t < t2 - 1e-9:
+            # The load given up along a ramp (a step would jerk every foot's torque at
+            # once): ``unload`` from 0 to 1 over the first 80 % of t_unload, then held at
+            # 1 so that the plant settles on three feet before the foot leaves.
+            return put(p, unload=one * min((t - t1) / (0.8 * t_unload), 1.0))
         if abs(t - t2) < 1e-9:
-            swing[foot] = home + [0.0, 0.0, height]
+            swing[foot] = home
             p = p._replace(sigma=np.asarray(sigma_up, dtype))
             return put(p, unload=np.zeros(n), contact=1.0 - one, swing=swing)
-        if abs(t - t3) < 1e-9:
-            swing[foot] = home
+        if t2 < t < t2 + t_swing + 1e-9 or t3 - 1e-9 < t < t3 + t_swing + 1e-9:
+            # The target moves along a smooth step (zero speed at both ends), so that the
+            # swing cost asks for a motion the horizon can carry out, not a jump.
+            s = (t - t2 if t < t3 - 1e-9 else t3 + t_swing - t) / t_swing
+            s = min(max(s, 0.0), 1.0)
+            swing[foot] = home + [0.0, 0.0, height * s * s * (3.0 - 2.0 * s)]
             return put(p, swing=swing)
         if t > t3 and not state["down"]:
             z = data.site_xpos[robot.contact_sites[foot]][2]

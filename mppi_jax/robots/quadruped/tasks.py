@@ -133,11 +133,18 @@ def _cap(v, vmax):
     return v * jnp.where(n > vmax, vmax / n, 1.0)
 
 
-def pose_task(robot: Robot) -> Task:
+def pose_task(robot: Robot, share_load: bool = True) -> Task:
     """The trunk pose task of a quadruped (see the module's docstring).
 
     ``make_params(goal=(x, y, z), rpy=(roll, pitch, yaw), ...)``: the goal defaults to the
     stance keyframe's trunk pose; ``goal`` is in the world, ``rpy`` of ``Rz Ry Rx``.
+
+    With ``share_load`` (the default) the task's ``allocate`` sets how the feet down share
+    the load that the sampled motion needs: the least-squares split of the total force and
+    moment, each foot's share weighed by ``1 - unload`` (a foot being unloaded gives its
+    load up as ``unload`` goes to 1, whatever the motion; at 1 it carries nothing). The
+    feet then neither squeeze the ground against each other nor trade load between the
+    diagonals by chance: MPPI's samples choose the motion, the model the split.
     """
     dtype = robot.dtype
     mass = float(np.sum(robot.mj_model.body_mass))
@@ -266,6 +273,36 @@ def pose_task(robot: Robot) -> Task:
     def terminal_cost(params, ref, s, stage):
         return {n: stage[n] for n in TERMINAL}
 
+    def allocate(params, x, wrench, frames):
+        # The split of the totals (force F, moment M about the feet's mean) that minimises
+        # sum_i |f_i|^2 / w_i, w_i = contact_i (1 - unload_i): f_i = w_i A_i^T y with
+        # A_i = [I; [r_i]x] and (sum_i w_i A_i A_i^T) y = (F, M). Three feet not in a line
+        # carry any totals, so w_i = 0 for one of four leaves a solvable system.
+        f = wrench.reshape(n_feet, 3)
+        w = params.contact * (1.0 - params.unload)
+        pos = [frames[i][0] for i in range(n_feet)]
+        on = params.contact
+        centre = sum(on[i] * pos[i] for i in range(n_feet)) / jnp.maximum(jnp.sum(on), 1.0)
+        eye = jnp.eye(3, dtype=wrench.dtype)
+
+        def cross_mat(r):
+            z = jnp.zeros((), r.dtype)
+            return jnp.stack(
+                [
+                    jnp.stack([z, -r[2], r[1]]),
+                    jnp.stack([r[2], z, -r[0]]),
+                    jnp.stack([-r[1], r[0], z]),
+                ]
+            )
+
+        A = [jnp.concatenate([eye, cross_mat(pos[i] - centre)], axis=0) for i in range(n_feet)]
+        b = sum(on[i] * (A[i] @ f[i]) for i in range(n_feet))
+        G = sum(w[i] * (A[i] @ A[i].T) for i in range(n_feet))
+        G = G + 1e-9 * jnp.trace(G) * jnp.eye(6, dtype=G.dtype)
+        y = jnp.linalg.solve(G, b)
+        target = jnp.stack([w[i] * (A[i].T @ y) for i in range(n_feet)])
+        return target.reshape(-1)
+
     def contact_mask(params, state):
         return params.contact
 
@@ -288,4 +325,5 @@ def pose_task(robot: Robot) -> Task:
         evaluate=evaluate,
         observe=observe,
         contact_mask=contact_mask,
+        allocate=allocate if share_load else None,
     )
