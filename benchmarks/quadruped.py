@@ -23,8 +23,13 @@ With ``--plant mjx`` the pose cases run on the MJX plant instead, ``--batch`` ep
 (cases x seeds) at once in one program (:func:`mppi_jax.robots.quadruped.run_quadruped_mjx_batch`);
 the lifts always run on the C plant (their schedule switches the contact set on the host).
 
+``--tick``: instead, the controller's tick with the feet's load split by the task (the
+default) and without (``share_load=False``), interleaved call by call in one process on the
+model's own prediction from the stance, the compile apart; writes ``tick.json`` beside
+``--out``.
+
 Usage: ``python benchmarks/quadruped.py [--seeds 0 1 2 3 4] [--cases ...] [--lift RR]
-[--plant c|mjx] [--batch 65]``.
+[--plant c|mjx] [--batch 65] [--tick]``.
 Writes a table (stdout and ``--out`` .md) and the JSON beside it (atomically).
 """
 
@@ -112,6 +117,42 @@ def lift_metrics(log, foot: int, phases, height: float = 0.03) -> dict:
     return out
 
 
+def _tick(robot, samples, out: Path, calls: int = 300, warm: int = 20) -> None:
+    cdt = np.dtype(robot.dtype)
+    runs = {}
+    for share in (True, False):
+        ctrl = qp.make_controller(robot, qp.pose_task(robot, share_load=share), num_samples=samples)
+        params = ctrl.make_params()
+        q, qd = robot.q0.astype(cdt), np.zeros(robot.nv, cdt)
+        state = ctrl.init(params, q, jax.random.key(0))
+        t0 = time.perf_counter()
+        jax.block_until_ready(ctrl.step(params, state, q, qd))
+        runs[share] = {"ctrl": ctrl, "params": params, "x": (state, q, qd), "times": []}
+        runs[share]["compile_s"] = time.perf_counter() - t0
+    for _ in range(warm + calls):
+        for r in runs.values():
+            state, q, qd = r["x"]
+            t0 = time.perf_counter()
+            o, state = r["ctrl"].step(r["params"], state, q, qd)
+            jax.block_until_ready((o, state))
+            r["times"].append(time.perf_counter() - t0)
+            r["x"] = (state, np.asarray(o.q_des), np.asarray(o.qd_des))
+    result = {"machine": f"{platform.processor() or platform.machine()}, {jax.devices()[0]}"}
+    for share, r in runs.items():
+        t = np.asarray(r["times"][warm:]) * 1e3
+        result["shared" if share else "as_sampled"] = {
+            "num_samples": r["ctrl"].config.num_samples,
+            "median_ms": float(np.median(t)),
+            "p99_ms": float(np.percentile(t, 99)),
+            "compile_s": r["compile_s"],
+            "calls": calls,
+        }
+        print(f"share_load={share}: {result['shared' if share else 'as_sampled']}", flush=True)
+    path = out.parent / "tick.json"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    write_atomic(path, dumps(result))
+
+
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
@@ -133,7 +174,11 @@ def main(argv=None):
         help="the torques as sampled (no least-squares split of the feet's loads)",
     )
     p.add_argument("--out", default="benchmarks/results/quadruped/pose.md")
+    p.add_argument("--tick", action="store_true", help="instead: the tick, split against not")
     a = p.parse_args(argv)
+    if a.tick:
+        _tick(qp.load_quadruped(), a.samples or 128, Path(a.out))
+        return
 
     robot = qp.load_quadruped()
     task = qp.pose_task(robot, share_load=not a.no_share_load)

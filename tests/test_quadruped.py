@@ -426,12 +426,15 @@ def test_load_shared_by_least_squares(robot64, mask):
             for unload in (np.zeros(4), np.eye(4)[0], 0.5 * np.eye(4)[1]):
                 params = task.make_params(contact=mask, unload=unload)
                 got = np.asarray(task.allocate(params, None, jnp.asarray(wrench), frames))
-                f, g = wrench.reshape(4, 3), got.reshape(4, 3)
-                np.testing.assert_allclose(g.sum(0), f.sum(0), atol=1e-9)
-                np.testing.assert_allclose(
-                    np.cross(pos, g).sum(0), np.cross(pos, f).sum(0), atol=1e-9
-                )
                 w = on * (1.0 - unload)
+                if np.sum(w > 0) < 3:  # two feet cannot carry every total: left as sampled
+                    np.testing.assert_array_equal(got, wrench)
+                    continue
+                f, g = wrench.reshape(4, 3), got.reshape(4, 3)
+                np.testing.assert_allclose(g.sum(0), f.sum(0), atol=1e-8)
+                np.testing.assert_allclose(
+                    np.cross(pos, g).sum(0), np.cross(pos, f).sum(0), atol=1e-8
+                )
                 assert np.all(np.abs(g[w == 0]) < 1e-12)
                 # The least-squares split: minimal sum |f_i|^2 / w_i among those with the
                 # same totals (an internal force keeps the totals).

@@ -34,6 +34,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from mppi_jax import costs, dynamics
+from mppi_jax import linalg as la
 from mppi_jax.robot import Robot
 from mppi_jax.robots.quadruped.governor import make_governor
 from mppi_jax.robots.quadruped.model import (
@@ -144,7 +145,9 @@ def pose_task(robot: Robot, share_load: bool = True) -> Task:
     moment, each foot's share weighed by ``1 - unload`` (a foot being unloaded gives its
     load up as ``unload`` goes to 1, whatever the motion; at 1 it carries nothing). The
     feet then neither squeeze the ground against each other nor trade load between the
-    diagonals by chance: MPPI's samples choose the motion, the model the split.
+    diagonals by chance: MPPI's samples choose the motion, the model the split. With fewer
+    than three feet weighed (a foot unloaded while another is lifted) the torques stay as
+    sampled.
     """
     dtype = robot.dtype
     mass = float(np.sum(robot.mj_model.body_mass))
@@ -298,10 +301,12 @@ def pose_task(robot: Robot, share_load: bool = True) -> Task:
         A = [jnp.concatenate([eye, cross_mat(pos[i] - centre)], axis=0) for i in range(n_feet)]
         b = sum(on[i] * (A[i] @ f[i]) for i in range(n_feet))
         G = sum(w[i] * (A[i] @ A[i].T) for i in range(n_feet))
-        G = G + 1e-9 * jnp.trace(G) * jnp.eye(6, dtype=G.dtype)
-        y = jnp.linalg.solve(G, b)
-        target = jnp.stack([w[i] * (A[i].T @ y) for i in range(n_feet)])
-        return target.reshape(-1)
+        G = G + 1e-12 * jnp.trace(G) * jnp.eye(6, dtype=G.dtype)
+        y = la.solve_spd(G, b) if robot.linalg == "unrolled" else jnp.linalg.solve(G, b)
+        target = jnp.stack([w[i] * (A[i].T @ y) for i in range(n_feet)]).reshape(-1)
+        # Two weighed feet cannot carry every total (no moment about their line): then the
+        # wrench as sampled stays (a foot unloaded while another is lifted).
+        return jnp.where(jnp.sum(w > 0.0) >= 3, target, wrench)
 
     def contact_mask(params, state):
         return params.contact
