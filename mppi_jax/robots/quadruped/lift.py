@@ -5,15 +5,19 @@ quadruped's stands over the diagonal of the two feet beside the one to lift (its
 sits behind the hips), so the trunk moves first. :func:`shift_for` computes the smallest
 horizontal trunk shift that puts the CoM ``margin`` inside the triangle of the other three
 feet (the trunk carries the legs' upper parts with it; the shift is iterated on the model's
-CoM with the feet held, a few Gauss-Newton steps). :func:`lift_schedule` then runs, on the
-pose task's parameters (traced values: nothing compiles):
+CoM with the feet held, a few Gauss-Newton steps). :func:`lift_margin` derives that margin
+from the sampling noise: the samples' ZMP must not reach the ZMP term's shrunk edge, where
+the term would favour the samples that accelerate the CoM towards it
+(:func:`zmp_scatter`). :func:`lift_schedule` then runs, on the pose task's parameters
+(traced values: nothing compiles):
 
 1. ``shift``: the trunk goal moves by that shift, four feet down;
-2. ``unload``: the foot to lift is unloaded (the task's ``unload``) for ``t_unload``;
-3. ``lift``: the contact mask drops it and its target is ``height`` above where it stood;
-   held for ``t_hold``;
-4. ``lower``: its target is where it stood; when the plant's foot is within ``touch`` of
-   the floor it is in contact again (mask 1) and the trunk goal goes back.
+2. ``unload``: the foot to lift is unloaded (the task's ``unload``, along a ramp from 0 to
+   1 over 80 % of ``t_unload``, then held);
+3. ``lift``: the contact mask drops it and its target rises ``height`` above where it
+   stood along a smooth step over ``t_swing``; held for ``t_hold``;
+4. ``lower``: its target comes down along the same step; when the plant's foot is within
+   ``touch`` of the floor it is in contact again (mask 1) and the trunk goal goes back.
 """
 
 from __future__ import annotations

@@ -23,6 +23,9 @@ between ticks compiles nothing. The cost of a rollout step, each term weighed by
   ``1 - unload``;
 - ``swing``: a lifted foot's squared distance from its target [m^2];
 - ``joint_limits``: the legs' joints inside their ranges shrunk by ``limit_margin``.
+
+The feet down share the load by the least squares of the totals the sampled motion needs
+(the task's ``allocate``, :func:`pose_task`'s ``share_load``).
 """
 
 from __future__ import annotations
