@@ -21,7 +21,7 @@ import numpy as np
 
 from mppi_jax.robot import Robot, load_robot, model_path
 
-__all__ = ["Biped", "BOTH", "feet_of", "load_biped", "joint_inertia"]
+__all__ = ["Biped", "BOTH", "feet_of", "load_biped", "contact_inverse_mass", "joint_inertia"]
 
 #: The name of the contact set with every foot down.
 BOTH = "both"
@@ -118,14 +118,13 @@ def load_biped(
     )
 
 
-def joint_inertia(robot: Robot, q=None, contact_mask=None) -> np.ndarray:
-    """Each actuated joint's effective inertia under the robot's contact set ``(nu,)``.
+def contact_inverse_mass(robot: Robot, q=None, contact_mask=None):
+    """``Mc^-1 = M^-1 - M^-1 Jc^T (Jc M^-1 Jc^T)^-1 Jc M^-1`` at ``q`` (default the keyframe).
 
-    ``1 / (e_j^T Mc^-1 e_j)`` with ``Mc^-1 = M^-1 - M^-1 Jc^T (Jc M^-1 Jc^T)^-1 Jc M^-1``:
-    the contact-consistent response of joint ``j`` to a torque on it alone (what Eq 3
-    gives), at ``q`` (default the keyframe); from MuJoCo C. A joint of a leg whose foot is
-    down moves the body (large); of a lifted leg, the leg below it (small). With
-    ``contact_mask`` (0/1 per contact site) only the sites at 1 hold.
+    The contact-consistent response of the generalised velocities to a generalised force
+    (what Eq 3 gives), from MuJoCo C, with only the contact sites at 1 in ``contact_mask``
+    holding (default all). Returns ``(Mc_inv (nv, nv), data)``, ``data`` the ``MjData`` at
+    ``q`` after ``mj_forward``.
     """
     m = robot.mj_model
     d = mujoco.MjData(m)
@@ -143,6 +142,18 @@ def joint_inertia(robot: Robot, q=None, contact_mask=None) -> np.ndarray:
         rows.append(np.vstack([jp, jr])[list(sel)])
     J = np.vstack(rows)
     Mi = np.linalg.inv(M)
-    Mc = Mi - Mi @ J.T @ np.linalg.pinv(J @ Mi @ J.T) @ J @ Mi
+    return Mi - Mi @ J.T @ np.linalg.pinv(J @ Mi @ J.T) @ J @ Mi, d
+
+
+def joint_inertia(robot: Robot, q=None, contact_mask=None) -> np.ndarray:
+    """Each actuated joint's effective inertia under the robot's contact set ``(nu,)``.
+
+    ``1 / (e_j^T Mc^-1 e_j)`` (:func:`contact_inverse_mass`): the contact-consistent
+    response of joint ``j`` to a torque on it alone (what Eq 3 gives), at ``q`` (default the
+    keyframe); from MuJoCo C. A joint of a leg whose foot is down moves the body (large); of
+    a lifted leg, the leg below it (small). With ``contact_mask`` (0/1 per contact site)
+    only the sites at 1 hold.
+    """
+    Mc, _ = contact_inverse_mass(robot, q, contact_mask)
     B = robot.B
     return np.array([1.0 / float(B[:, i] @ Mc @ B[:, i]) for i in range(robot.nu)])

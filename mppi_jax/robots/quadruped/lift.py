@@ -28,7 +28,7 @@ import mujoco
 import numpy as np
 
 from mppi_jax.robot import Robot
-from mppi_jax.robots.planar_biped.biped import joint_inertia
+from mppi_jax.robots.planar_biped.biped import contact_inverse_mass, joint_inertia
 
 __all__ = ["Phase", "shift_for", "zmp_scatter", "lift_margin", "lift_schedule"]
 
@@ -140,26 +140,13 @@ def zmp_scatter(robot: Robot, q, step_sigma, contact_mask=None) -> np.ndarray:
 
     The noise ``step_sigma`` ``(nu,)`` [N m] (each joint's, independent) accelerates the
     CoM through the contact-consistent dynamics of the feet in ``contact_mask`` (Eq 3's
-    ``Mc^-1 = M^-1 - M^-1 Jc^T (Jc M^-1 Jc^T)^-1 Jc M^-1``, from MuJoCo C at ``q``); a CoM
+    ``Mc^-1``, :func:`mppi_jax.robots.planar_biped.biped.contact_inverse_mass`, at ``q``); a CoM
     acceleration ``a`` puts the ZMP ``z a / g`` behind it (``z`` the CoM's height over the
     feet). The CoM's part only: the trunk's angular momentum moves it too.
     """
     m = robot.mj_model
-    d = mujoco.MjData(m)
-    d.qpos[:] = np.asarray(q, float)
-    mujoco.mj_forward(m, d)
-    M = np.zeros((m.nv, m.nv))
-    mujoco.mj_fullM(m, d, M)
     mask = np.ones(len(robot.contact_sites)) if contact_mask is None else contact_mask
-    rows = []
-    for s, on in zip(robot.contact_sites, mask):
-        if on:
-            jp = np.zeros((3, m.nv))
-            mujoco.mj_jacSite(m, d, jp, None, s)
-            rows.append(jp)
-    J = np.vstack(rows)
-    Mi = np.linalg.inv(M)
-    Mc = Mi - Mi @ J.T @ np.linalg.pinv(J @ Mi @ J.T) @ J @ Mi
+    Mc, d = contact_inverse_mass(robot, q, mask)
     Jcom = np.zeros((3, m.nv))
     mujoco.mj_jacSubtreeCom(m, d, Jcom, 1)
     A = Jcom @ Mc @ robot.B * np.asarray(step_sigma, float)[None, :]
