@@ -5,10 +5,11 @@ Cases (the family's defaults, ``--seeds`` each):
 - ``stand``: the stance goal;
 - ``x+``, ``x-``, ``y+``, ``y-``, ``z+``, ``z-``: the trunk 3 cm along each axis;
 - ``roll+`` ... ``yaw-``: the trunk turned 0.15 rad about each axis;
-- ``z++``, ``x++``, ``y++``, ``roll++``: goals out of reach (15 cm up, 30 cm forward or
-  sideways, 0.8 rad of roll): the reference governor stops the reference where the feet
-  can still hold the trunk, and the case succeeds when the trunk comes within tolerance of
-  that final reference and holds it, with the same contact conditions;
+- ``z++``, ``x++``, ``x--``, ``y++``, ``y--``, ``roll++``, ``pitch++``, ``yaw++``: goals
+  out of reach (15 cm up, 30 cm forward, back or sideways, 0.8 rad about each axis): the
+  reference governor stops the reference where the feet can still hold the trunk, and
+  the case succeeds when the trunk comes within tolerance of that final reference and
+  holds it, with the same contact conditions;
 - ``lift <leg>`` (``--lift``): the trunk shifts over the other three feet, the foot is
   unloaded, lifted 3 cm for ``--hold`` s and put back
   (:func:`mppi_jax.robots.quadruped.lift_schedule`).
@@ -67,11 +68,15 @@ POSES = {
     "yaw-": (0, 0, 0, 0, 0, -0.15),
     "z++": (0, 0, 0.15, 0, 0, 0),
     "x++": (0.3, 0, 0, 0, 0, 0),
+    "x--": (-0.3, 0, 0, 0, 0, 0),
     "y++": (0, 0.3, 0, 0, 0, 0),
+    "y--": (0, -0.3, 0, 0, 0, 0),
     "roll++": (0, 0, 0, 0.8, 0, 0),
+    "pitch++": (0, 0, 0, 0, 0.8, 0),
+    "yaw++": (0, 0, 0, 0, 0, 0.8),
 }
 #: The cases whose goal is out of reach: judged against the governor's final reference.
-UNREACHABLE = ("z++", "x++", "y++", "roll++")
+UNREACHABLE = ("z++", "x++", "x--", "y++", "y--", "roll++", "pitch++", "yaw++")
 
 
 def _metrics(log, name):

@@ -168,11 +168,13 @@ def test_mask_changes_compile_nothing(robot32):
         mj.contact_dynamics(robot32, q, qd, tau, contact_mask=jnp.full(4, 0.5))
 
 
-def _connect_model(robot, solimp):
-    """The quadruped with each foot's centre held by a point (connect) constraint to a mocap
-    anchor; contacts and joint limits off."""
+def _connect_model(robot, solimp, mask=(1, 1, 1, 1)):
+    """The quadruped with each foot of ``mask``'s centre held by a point (connect)
+    constraint to a mocap anchor; contacts and joint limits off."""
     spec = mujoco.MjSpec.from_file(str(mj.model_path("quadruped")))
     for i, sid in enumerate(robot.contact_sites):
+        if not mask[i]:
+            continue
         spec.worldbody.add_body(name=f"anchor{i}", mocap=True).add_site(name=f"anchor{i}")
         eq = spec.add_equality(
             type=mujoco.mjtEq.mjEQ_CONNECT,
@@ -406,13 +408,58 @@ def test_shift_for_puts_the_com_inside_the_three_feet(robot64):
 
 
 @pytest.mark.parametrize("mask", [(1, 1, 1, 1), (1, 1, 0, 1)])
+def test_zmp_scatter_matches_mujoco_connect(robot64, mask):
+    """The ZMP's scatter from one step's torque noise (what the lift's and the governor's
+    margins rest on) against MuJoCo's constrained dynamics, the feet of ``mask`` held by
+    connects: each joint's torque accelerates the CoM as MuJoCo's solver says (to its soft
+    constraints' 1e-2); the scatter is linear in the noise; the noise margin is
+    sqrt(2 ln(N T)) scatters in the worse direction."""
+    from mppi_jax.robots.quadruped.margins import noise_margin, step_sigma, zmp_scatter
+
+    r = robot64
+    m = _connect_model(r, 0.9999, mask)
+    d = mujoco.MjData(m)
+    d.qpos[:] = r.q0
+    mujoco.mj_kinematics(m, d)
+    on = [i for i in range(4) if mask[i]]
+    for k, i in enumerate(on):
+        d.mocap_pos[k] = d.site_xpos[r.contact_sites[i]]
+    sigma = np.linspace(0.5, 1.5, r.nu)  # [N m], each joint its own
+
+    def com_acc(tau):
+        d.qvel[:] = 0.0
+        d.ctrl[:] = tau * r.ctrl_per_torque
+        mujoco.mj_forward(m, d)
+        jcom = np.zeros((3, m.nv))
+        mujoco.mj_jacSubtreeCom(m, d, jcom, 1)
+        return jcom @ d.qacc
+
+    base = com_acc(np.zeros(r.nu))
+    acc = np.stack([(com_acc(sigma[j] * np.eye(r.nu)[j]) - base) for j in range(r.nu)])
+    z = d.subtree_com[1][2] - np.mean([d.site_xpos[r.contact_sites[i]][2] for i in on])
+    want = z / 9.81 * np.sqrt(np.sum(acc[:, :2] ** 2, axis=0))
+    with jax.enable_x64(True):
+        on_mask = np.asarray(mask, float)
+        got = zmp_scatter(r, r.q0, sigma, on_mask)
+        np.testing.assert_allclose(got, want, rtol=1e-2)
+        np.testing.assert_allclose(zmp_scatter(r, r.q0, 2 * sigma, on_mask), 2 * got)
+        cfg = qp.default_config(r)
+        rel = np.full(r.nu, 0.05)
+        reach = noise_margin(r, rel, cfg, contact_mask=on_mask)
+        spread = zmp_scatter(r, r.q0, step_sigma(r, rel, cfg), on_mask).max()
+        assert reach == pytest.approx(np.sqrt(2 * np.log(128 * 10)) * spread, rel=1e-12)
+    assert 0.005 < got.max() < 0.05  # [m]: a centimetre, not rounding nor metres
+
+
+@pytest.mark.parametrize("mask", [(1, 1, 1, 1), (1, 1, 0, 1)])
 def test_load_shared_by_least_squares(robot64, mask):
     """The pose task's split of the contact wrench: the same total force and moment, no
     load on a lifted foot or on one fully unloaded, half the share on one half unloaded, the
     least-squares split of the totals (any internal force added makes it larger); and the
     internal torque that gives it leaves the motion as it was (MuJoCo C's Jacobians)."""
     robot = robot64
-    task = qp.pose_task(robot)
+    task = qp.pose_task(robot, share_load=True)
+    assert qp.pose_task(robot).allocate is None  # off by default
     q, qd, tau = _states(robot, 3, seed=7, spread=0.1)
     rng = np.random.default_rng(2)
     m = robot.mj_model
@@ -466,11 +513,10 @@ def _cross(r):
 
 
 @pytest.mark.slow
-def test_pose_goal_on_the_mujoco_plant(robot32):
+def test_pose_goal_on_the_mujoco_plant(robot32, shipped):
     """The trunk 3 cm forward on MuJoCo's C plant: within 1 cm and 0.02 rad by 3 s and from
     then on, no foot sliding 2 mm, every foot loaded (the family's defaults, seed 0)."""
-    task = qp.pose_task(robot32)
-    ctrl = qp.make_controller(robot32, task)
+    ctrl = shipped
     params = ctrl.make_params(goal=robot32.q0[:3] + [0.03, 0.0, 0.0])
     log = qp.run_quadruped(ctrl, params, duration=3.5)
     m = qp.pose_metrics(log, settle=3.0)
@@ -478,13 +524,12 @@ def test_pose_goal_on_the_mujoco_plant(robot32):
 
 
 @pytest.mark.slow
-def test_a_foot_lifted_and_put_back_on_the_mujoco_plant(robot32):
+def test_a_foot_lifted_and_put_back_on_the_mujoco_plant(robot32, shipped):
     """The rear right foot unloaded, lifted 3 cm and held on three feet, then put back, on
     MuJoCo's C plant (the family's defaults, seed 0, a 1 s hold): the foot within 1 cm of
     its height over the hold, the three feet down loaded all along, no slip of 2 mm, the
     foot down again and loaded at the end."""
-    task = qp.pose_task(robot32)
-    ctrl = qp.make_controller(robot32, task)
+    ctrl = shipped
     params = ctrl.make_params()
     foot = qp.LEGS.index("RR")
     schedule, phases = qp.lift_schedule(robot32, params, foot, t_hold=1.0, config=ctrl.config)
@@ -497,6 +542,21 @@ def test_a_foot_lifted_and_put_back_on_the_mujoco_plant(robot32):
     assert log.fz[:, others].min() > 0.0
     assert log.slip.max() < 0.002 and log.other_contacts.max() == 0 and log.ok.all()
     assert "down" in start and log.fz[-1, foot] > qp.episode.DOWN_FZ
+
+
+@pytest.mark.slow
+def test_a_goal_out_of_reach_forward_on_the_mujoco_plant(robot32, shipped):
+    """The trunk sent 30 cm forward, far out of reach, on MuJoCo's C plant: the governor
+    stops the reference where the feet can hold the trunk with the samples' noise to spare,
+    and the trunk reaches it and holds it there on four loaded feet (seed 0), as a
+    reachable goal's (no tipping over at the edge)."""
+    params = shipped.make_params(goal=robot32.q0[:3] + [0.3, 0.0, 0.0])
+    log = qp.run_quadruped(shipped, params, duration=3.5)
+    m = qp.pose_metrics(log, settle=3.0, track="reference")
+    assert m["success"], m
+    moved = float(log.reference[-1][0] - robot32.q0[0])
+    assert 0.05 < moved < 0.25, moved  # toward the goal, stopped short of it
+    assert log.fz.min() > 5.0  # [N] every foot all along (it tipped over at 3 cm margin)
 
 
 @pytest.mark.slow
@@ -533,11 +593,12 @@ def governor(robot32):
     return init, jax.jit(update)
 
 
-def _govern(robot, governor, goal, rpy, ticks, contact=(1, 1, 1, 1)):
+def _govern(robot, governor, goal, rpy, ticks, contact=(1, 1, 1, 1), params=None):
     init, update = governor
     dt = robot.dtype
     q = jnp.asarray(robot.q0, dt)
-    params = qp.pose_task(robot).make_params(goal=goal, rpy=rpy, contact=contact)
+    if params is None:
+        params = qp.pose_task(robot).make_params(goal=goal, rpy=rpy, contact=contact)
     state = init(q)
     for _ in range(ticks):
         args = (params.contact, params.limit_margin, params.com_margin)
@@ -546,17 +607,53 @@ def _govern(robot, governor, goal, rpy, ticks, contact=(1, 1, 1, 1)):
     return np.asarray(pose, float), state, params
 
 
-@pytest.mark.parametrize("name", ["x+", "z-", "roll+", "pitch-", "yaw+"])
-def test_governor_passes_a_reachable_goal(robot32, governor, name):
-    """A goal the feet can hold is the reference at the first tick, exactly."""
-    dx, dy, dz, r, p, y = {
-        "x+": (0.03, 0, 0, 0, 0, 0),
-        "z-": (0, 0, -0.03, 0, 0, 0),
-        "roll+": (0, 0, 0, 0.15, 0, 0),
-        "pitch-": (0, 0, 0, 0, -0.15, 0),
-        "yaw+": (0, 0, 0, 0, 0, 0.15),
-    }[name]
-    pose, _, params = _govern(robot32, governor, robot32.q0[:3] + [dx, dy, dz], (r, p, y), 1)
+CATALOGUE = {
+    "x+": (0.03, 0, 0, 0, 0, 0),
+    "x-": (-0.03, 0, 0, 0, 0, 0),
+    "y+": (0, 0.03, 0, 0, 0, 0),
+    "y-": (0, -0.03, 0, 0, 0, 0),
+    "z+": (0, 0, 0.03, 0, 0, 0),
+    "z-": (0, 0, -0.03, 0, 0, 0),
+    "roll+": (0, 0, 0, 0.15, 0, 0),
+    "roll-": (0, 0, 0, -0.15, 0, 0),
+    "pitch+": (0, 0, 0, 0, 0.15, 0),
+    "pitch-": (0, 0, 0, 0, -0.15, 0),
+    "yaw+": (0, 0, 0, 0, 0, 0.15),
+    "yaw-": (0, 0, 0, 0, 0, -0.15),
+}
+
+
+@pytest.fixture(scope="module")
+def shipped(robot32):
+    """The family's controller as shipped (N = 128, T = 10); compiled once, where used."""
+    return qp.make_controller(robot32, qp.pose_task(robot32))
+
+
+def test_controller_keeps_its_noise_from_the_edge(robot32, shipped):
+    """The family's controller: the governor's ``com_margin`` is the task's plus the reach of
+    the parameters' own noise (twice the noise, twice the reach); one given stays."""
+    from mppi_jax.robots.quadruped.margins import noise_margin
+
+    base = float(shipped.task.make_params().com_margin)
+    p = shipped.make_params()
+    reach = noise_margin(robot32, p.sigma, shipped.config)
+    assert 0.03 < reach < 0.08  # [m]
+    assert float(p.task.com_margin) == pytest.approx(base + reach, rel=1e-6)
+    p2 = shipped.make_params(sigma=2.0 * np.asarray(p.sigma))
+    assert float(p2.task.com_margin) == pytest.approx(base + 2.0 * reach, rel=1e-5)
+    assert float(shipped.make_params(com_margin=0.05).task.com_margin) == pytest.approx(0.05)
+    assert float(shipped.make_params(zmp_margin=0.03).task.com_margin) == pytest.approx(
+        base + 0.01 + reach, rel=1e-6
+    )
+
+
+@pytest.mark.parametrize("name", list(CATALOGUE))
+def test_governor_passes_a_reachable_goal(robot32, governor, shipped, name):
+    """A goal the feet can hold is the reference at the first tick, exactly (with the
+    family's controller's margin)."""
+    dx, dy, dz, r, p, y = CATALOGUE[name]
+    params = shipped.make_params(goal=robot32.q0[:3] + [dx, dy, dz], rpy=(r, p, y)).task
+    pose, _, params = _govern(robot32, governor, None, None, 1, params=params)
     np.testing.assert_allclose(pose[:3], np.asarray(params.goal_pos), atol=1e-6)
     assert abs(abs(float(np.dot(pose[3:], np.asarray(params.goal_quat)))) - 1.0) < 1e-6
 

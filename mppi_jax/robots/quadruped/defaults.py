@@ -19,6 +19,12 @@
   to corrections that cost more than none while every sample around it costs more still
   (on three feet the trunk then walks off its triangle: ``docs/quadruped.md``). The zero
   sample's weight pulls the mean back exactly when it is the best.
+- The reference governor keeps the CoM out of the samples' reach of the feet's edge: the
+  parameters' ``com_margin`` defaults to the task's (its ``zmp_margin`` plus the approach's
+  table-cart shift) plus the farthest a tick's noise throws the ZMP
+  (:func:`.margins.noise_margin`, for the parameters' own ``sigma``, ``N`` and ``T``: 5.2 cm
+  at the defaults, 8.3 cm in all). With the task's alone (3.1 cm) the goals out of reach
+  forward and sideways tipped the robot over at the governor's edge.
 - Joint stops are off in the rollouts (``joint_stops="off"``): the pose task keeps the
   joints inside their ranges by a cost, and the held-joint branch would compile the whole
   rollout twice.
@@ -26,9 +32,10 @@
 
 from __future__ import annotations
 
-from mppi_jax.controller import SIGMA, Controller, ControllerConfig
+from mppi_jax.controller import SIGMA, Controller, ControllerConfig, ControllerParams
 from mppi_jax.controller import make_controller as _make_controller
 from mppi_jax.robot import Robot
+from mppi_jax.robots.quadruped.margins import noise_margin
 from mppi_jax.types import Task
 
 __all__ = [
@@ -69,7 +76,25 @@ def default_config(robot: Robot, **overrides) -> ControllerConfig:
 
 
 def make_controller(robot: Robot, task: Task, **config) -> Controller:
-    """A controller of the quadruped for ``task`` with the family's defaults."""
-    return _make_controller(
+    """A controller of the quadruped for ``task`` with the family's defaults.
+
+    Its ``make_params`` is the controller's, but for the pose task's ``com_margin``: left
+    out, it is the task's default plus :func:`.margins.noise_margin` of the parameters'
+    ``sigma`` (see the module's text); given, it is used as it is.
+    """
+    ctrl = _make_controller(
         robot, task, default_config(robot, **config), sigma=SIGMA, temperature=TEMPERATURE
     )
+    if task.name != "pose":
+        return ctrl
+    make = ctrl.make_params
+
+    def make_params(*, com_margin=None, **kw) -> ControllerParams:
+        params = make(com_margin=com_margin, **kw)
+        if com_margin is not None:
+            return params
+        extra = noise_margin(robot, params.sigma, ctrl.config)
+        margin = float(params.task.com_margin) + extra
+        return make(com_margin=margin, **kw)
+
+    return ctrl._replace(make_params=make_params)

@@ -8,10 +8,13 @@ feet (the trunk carries the legs' upper parts with it; the shift is iterated on 
 CoM with the feet held, a few Gauss-Newton steps). :func:`lift_margin` derives that margin
 from the sampling noise: the samples' ZMP must not reach the ZMP term's shrunk edge, where
 the term would favour the samples that accelerate the CoM towards it
-(:func:`zmp_scatter`). :func:`lift_schedule` then runs, on the pose task's parameters
+(:mod:`.margins`). :func:`lift_schedule` then runs, on the pose task's parameters
 (traced values: nothing compiles):
 
-1. ``shift``: the trunk goal moves by that shift, four feet down;
+1. ``shift``: the trunk goal moves by that shift, four feet down; until the foot is back
+   the reference governor's ``com_margin`` is the task's ``zmp_margin`` (the shift's own
+   margin, from the noise on three feet, is what matters; the controller's four-foot
+   default would stop a rear foot's shift 2 mm short);
 2. ``unload``: the foot to lift is unloaded (the task's ``unload``, along a ramp from 0 to
    1 over 80 % of ``t_unload``, then held);
 3. ``lift``: the contact mask drops it and its target rises ``height`` above where it
@@ -28,9 +31,10 @@ import mujoco
 import numpy as np
 
 from mppi_jax.robot import Robot
-from mppi_jax.robots.planar_biped.biped import contact_inverse_mass, joint_inertia
+from mppi_jax.robots.planar_biped.biped import joint_inertia
+from mppi_jax.robots.quadruped.margins import noise_margin
 
-__all__ = ["Phase", "shift_for", "zmp_scatter", "lift_margin", "lift_schedule"]
+__all__ = ["Phase", "shift_for", "lift_margin", "lift_schedule"]
 
 
 class Phase(NamedTuple):
@@ -135,33 +139,13 @@ def shift_for(robot: Robot, foot: int, margin: float = 0.03, q=None):
     return shift, x
 
 
-def zmp_scatter(robot: Robot, q, step_sigma, contact_mask=None) -> np.ndarray:
-    """How far one rollout step's torque noise moves the ZMP, its std ``(x, y)`` [m].
-
-    The noise ``step_sigma`` ``(nu,)`` [N m] (each joint's, independent) accelerates the
-    CoM through the contact-consistent dynamics of the feet in ``contact_mask`` (Eq 3's
-    ``Mc^-1``, :func:`mppi_jax.robots.planar_biped.biped.contact_inverse_mass`, at ``q``); a CoM
-    acceleration ``a`` puts the ZMP ``z a / g`` behind it (``z`` the CoM's height over the
-    feet). The CoM's part only: the trunk's angular momentum moves it too.
-    """
-    m = robot.mj_model
-    mask = np.ones(len(robot.contact_sites)) if contact_mask is None else contact_mask
-    Mc, d = contact_inverse_mass(robot, q, mask)
-    Jcom = np.zeros((3, m.nv))
-    mujoco.mj_jacSubtreeCom(m, d, Jcom, 1)
-    A = Jcom @ Mc @ robot.B * np.asarray(step_sigma, float)[None, :]
-    feet_z = np.mean([d.site_xpos[s][2] for s, on in zip(robot.contact_sites, mask) if on])
-    z = d.subtree_com[1][2] - feet_z
-    gravity = float(-m.opt.gravity[2])
-    return z / gravity * np.sqrt(np.sum(A[:2] ** 2, axis=1))
-
-
 def lift_margin(robot: Robot, params, foot: int, config=None) -> float:
     """How far inside the other three feet's triangle the CoM goes before ``foot`` lifts [m].
 
     The task's ``zmp_margin`` plus the farthest the samples' noise throws the ZMP beyond
-    the mean's: ``sqrt(2 ln(N T))`` (the expected largest of the ``N T`` draws of a tick)
-    times :func:`zmp_scatter` on the three feet. Less, and the ZMP term, which only the
+    the mean's on the three feet (:func:`mppi_jax.robots.quadruped.margins.noise_margin`:
+    ``sqrt(2 ln(N T))``, the expected largest of the ``N T`` draws of a tick, times the
+    ZMP's scatter from one step's noise). Less, and the ZMP term, which only the
     samples thrown towards the near edge pay, favours the samples that accelerate the CoM
     towards it (the ZMP moves against the acceleration): the mean walks off the triangle.
 
@@ -174,14 +158,10 @@ def lift_margin(robot: Robot, params, foot: int, config=None) -> float:
     from mppi_jax.robots.quadruped.defaults import default_config
 
     cfg = default_config(robot) if config is None else config
-    step_dt = cfg.dt if cfg.rollout_dt is None else cfg.rollout_dt
-    tau_max = np.max(np.abs(robot.tau_limits), axis=1)
-    step_sigma = np.asarray(params.sigma, float) * tau_max * np.sqrt(cfg.dt / step_dt)
     mask = 1.0 - np.eye(len(robot.contact_sites))[foot]
     zmp_margin = float(params.task.zmp_margin)
     _, q = shift_for(robot, foot, zmp_margin)
-    spread = float(np.max(zmp_scatter(robot, q, step_sigma, mask)))
-    return zmp_margin + np.sqrt(2.0 * np.log(cfg.num_samples * cfg.horizon)) * spread
+    return zmp_margin + noise_margin(robot, params.sigma, cfg, q, mask)
 
 
 def lift_schedule(
@@ -237,6 +217,7 @@ def lift_schedule(
     shift, _ = shift_for(robot, foot, margin)
     home = feet[foot]
     goal0 = np.asarray(task.goal_pos, dtype=float)
+    margin0 = float(task.com_margin)
     n = len(robot.contact_sites)
     one = np.eye(n)[foot]
     t1, t2 = t_shift, t_shift + t_unload
@@ -261,7 +242,7 @@ def lift_schedule(
         shifted = goal0 + np.array([shift[0], shift[1], 0.0])
         swing = np.zeros((n, 3))
         if k == 0:
-            return put(p, goal_pos=shifted)
+            return put(p, goal_pos=shifted, com_margin=float(task.zmp_margin))
         if t1 - 1e-9 <= t < t2 - 1e-9:
             # The load given up along a ramp (a step would jerk every foot's torque at
             # once): ``unload`` from 0 to 1 over the first 80 % of t_unload, then held at
@@ -284,7 +265,7 @@ def lift_schedule(
                 state["down"] = True
                 phases.append(Phase("down", t))
                 p = p._replace(sigma=np.asarray(sigma0, dtype))
-                return put(p, contact=np.ones(n), goal_pos=goal0)
+                return put(p, contact=np.ones(n), goal_pos=goal0, com_margin=margin0)
         return None
 
     return schedule, phases

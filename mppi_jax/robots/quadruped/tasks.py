@@ -24,8 +24,9 @@ between ticks compiles nothing. The cost of a rollout step, each term weighed by
 - ``swing``: a lifted foot's squared distance from its target [m^2];
 - ``joint_limits``: the legs' joints inside their ranges shrunk by ``limit_margin``.
 
-The feet down share the load by the least squares of the totals the sampled motion needs
-(the task's ``allocate``, :func:`pose_task`'s ``share_load``).
+With :func:`pose_task`'s ``share_load`` the feet down share the load by the least squares of
+the totals the sampled motion needs (the task's ``allocate``); by default the torques stay
+as sampled.
 """
 
 from __future__ import annotations
@@ -100,7 +101,9 @@ class PoseParams(NamedTuple):
       limit_margin: how far inside their ranges the joints should stay [rad] (the cost's
         and the governor's).
       com_margin: how far inside the feet's polygon the governor keeps the reference's
-        centre of mass [m].
+        centre of mass [m]. The task's default is ``zmp_margin`` plus the approach's
+        table-cart shift; the family's controller adds its noise's reach
+        (:func:`mppi_jax.robots.quadruped.make_controller`).
       weights: one weight per term (:data:`WEIGHTS`).
     """
 
@@ -137,20 +140,22 @@ def _cap(v, vmax):
     return v * jnp.where(n > vmax, vmax / n, 1.0)
 
 
-def pose_task(robot: Robot, share_load: bool = True) -> Task:
+def pose_task(robot: Robot, share_load: bool = False) -> Task:
     """The trunk pose task of a quadruped (see the module's docstring).
 
     ``make_params(goal=(x, y, z), rpy=(roll, pitch, yaw), ...)``: the goal defaults to the
     stance keyframe's trunk pose; ``goal`` is in the world, ``rpy`` of ``Rz Ry Rx``.
 
-    With ``share_load`` (the default) the task's ``allocate`` sets how the feet down share
+    With ``share_load`` the task's ``allocate`` sets how the feet down share
     the load that the sampled motion needs: the least-squares split of the total force and
     moment, each foot's share weighed by ``1 - unload`` (a foot being unloaded gives its
     load up as ``unload`` goes to 1, whatever the motion; at 1 it carries nothing). The
     feet then neither squeeze the ground against each other nor trade load between the
     diagonals by chance: MPPI's samples choose the motion, the model the split. With fewer
     than three feet weighed (a foot unloaded while another is lifted) the torques stay as
-    sampled.
+    sampled. Off by default: with the family's zero sample
+    (:data:`mppi_jax.robots.quadruped.defaults.ZERO_SAMPLES`) the pose goals and the lifts
+    pass as well without it, and it costs a quarter of the tick (see ``docs/quadruped.md``).
     """
     dtype = robot.dtype
     mass = float(np.sum(robot.mj_model.body_mass))
