@@ -687,3 +687,30 @@ def test_governor_stops_an_unreachable_goal_at_the_holdable_edge(robot32, govern
     args = (params.contact, params.limit_margin, params.com_margin, load, jnp.inf)
     back, _ = update(st, params.goal_pos, params.goal_quat, jnp.asarray(robot32.q0), *args)
     np.testing.assert_allclose(np.asarray(back), further, atol=1e-6)  # stays: none holdable
+
+
+def test_governor_skips_its_search_once_stalled(robot32, governor):
+    """Once a search has moved nothing the governor remembers the question and skips the
+    search while it is the same; a new goal or margin asks again."""
+    init, update = governor
+    goal = robot32.q0[:3] + np.array([0.3, 0.0, 0.0])
+    pose, state, params = _govern(robot32, governor, goal, None, 40)
+    assert np.all(np.isfinite(np.asarray(state.stalled)))  # stopped short, remembered
+    q = jnp.asarray(robot32.q0, robot32.dtype)
+    load = params.fz_min / (robot32.mj_model.body_mass.sum() * 9.81)
+
+    def tick(st, goal_pos, com_margin):
+        args = (params.contact, params.limit_margin, com_margin, load, jnp.inf)
+        return update(st, jnp.asarray(goal_pos, robot32.dtype), params.goal_quat, q, *args)
+
+    again, st = tick(state, params.goal_pos, params.com_margin)
+    np.testing.assert_array_equal(np.asarray(again), pose)
+    np.testing.assert_array_equal(np.asarray(st.stalled), np.asarray(state.stalled))
+    # A smaller margin: the search runs and the reference moves on toward the goal.
+    on, st = tick(state, params.goal_pos, 0.5 * params.com_margin)
+    assert float(on[0]) > float(pose[0]) + 1e-3
+    # A goal within reach: accepted at once, and nothing is remembered.
+    near = robot32.q0[:3] + np.array([0.02, 0.0, 0.0])
+    back, st = tick(state, near, params.com_margin)
+    np.testing.assert_allclose(np.asarray(back[:3]), near, atol=1e-6)
+    assert np.all(np.isnan(np.asarray(st.stalled)))

@@ -27,8 +27,10 @@ its ``1/2 ... 1/16``, and each of the six pose coordinates' part of it alone (so
 reference slides along the set's edge toward the goal where the straight way is blocked).
 It takes the holdable candidate nearest the goal by the task's own position and
 orientation weights; with none, it stays. Once the reference is on the goal the search is
-skipped (a ``lax.cond``: a reachable goal costs the tick nothing after its first). Jittable;
-nothing recompiles when the goal, the contact set or the margins change.
+skipped (a ``lax.cond``: a reachable goal costs the tick nothing after its first), and so
+it is after a search that moved nothing, until the goal, the contact set or the margins
+change (an unreachable goal costs the tick nothing once its reference has stopped).
+Jittable; nothing recompiles when the goal, the contact set or the margins change.
 """
 
 from __future__ import annotations
@@ -65,10 +67,14 @@ class GovernorState(NamedTuple):
     Attributes:
       pose: the reference trunk pose ``(7,)``: position and unit quaternion.
       angles: the leg joint angles that hold it ``(n_legs_joints,)`` (the IK warm start).
+      stalled: what the last search was asked (the goal, the contact set, the margins and
+        the load, concatenated) when it moved nothing, else NaN: the search is skipped
+        while the question is the same.
     """
 
     pose: jax.Array
     angles: jax.Array
+    stalled: jax.Array
 
 
 def _leg_columns(robot: Robot) -> np.ndarray:
@@ -149,7 +155,10 @@ def make_governor(robot: Robot, pos_weight: float, rot_weight: float):
 
     def init(q) -> GovernorState:
         q = jnp.asarray(q)
-        return GovernorState(pose=q[0:7], angles=q[act])
+        n_key = 3 + 4 + len(robot.contact_sites) + 3
+        return GovernorState(
+            pose=q[0:7], angles=q[act], stalled=jnp.full((n_key,), jnp.nan, q.dtype)
+        )
 
     def update(state, goal_pos, goal_quat, q, contact, limit_margin, com_margin, load, max_step):
         """One tick: the new reference pose and the new state."""
@@ -183,11 +192,20 @@ def make_governor(robot: Robot, pos_weight: float, rot_weight: float):
             return (
                 jnp.where(move, poses[best], state.pose),
                 jnp.where(move, angles[best], state.angles),
+                jnp.where(move, jnp.nan, key),
             )
 
-        # The reference on the goal already (a reachable goal after its first tick): nothing
-        # to search, and the tick pays nothing for the governor.
-        pose, th = jax.lax.cond(n > ON_GOAL, search, lambda _: (state.pose, state.angles), None)
-        return pose, GovernorState(pose=pose, angles=th)
+        # Skipped with the reference on the goal already (a reachable goal after its first
+        # tick), or where the same question found nothing better last time.
+        scalars = jnp.stack([limit_margin, com_margin, load]).astype(dtype)
+        key = jnp.concatenate([goal_pos.astype(dtype), goal_quat.astype(dtype), contact, scalars])
+        asked = jnp.all(key == state.stalled)  # False while ``stalled`` is NaN
+        pose, th, stalled = jax.lax.cond(
+            (n > ON_GOAL) & ~asked,
+            search,
+            lambda _: (state.pose, state.angles, state.stalled),
+            None,
+        )
+        return pose, GovernorState(pose=pose, angles=th, stalled=stalled)
 
     return init, update
