@@ -36,6 +36,8 @@ __all__ = [
     "SupportRegion",
     "contact_quantities",
     "feet_polygon_distance",
+    "ground_hull_distance",
+    "ground_points",
     "support_distance",
     "support_interval",
     "support_interval_distance",
@@ -185,6 +187,74 @@ def feet_polygon_distance(robot: Robot, feet: jax.Array, p: jax.Array, contact_m
     return jnp.where(count >= 2, best, nearest)
 
 
+def ground_points(robot: Robot, frames, contact_mask=None):
+    """The feet's ground points where the frames put them: ``(points (K, 2), on (K,))``.
+
+    Each point foot's site and each flat foot's sole corners (``robot.sole_corners``, in
+    its site's frame), world-aligned about the first contact site, with 1 for the points of
+    the feet in contact (``contact_mask``, default all).
+    """
+    p0 = frames[0][0]
+    pts, on = [], []
+    for i, (p, R) in enumerate(frames):
+        corners = robot.sole_corners[i] if robot.sole_corners else ()
+        m = jnp.ones((), p.dtype) if contact_mask is None else contact_mask[i]
+        for c in corners or ((0.0, 0.0, 0.0),):
+            w = p + la.matmul(R, jnp.asarray(c, p.dtype))
+            pts.append(w[:2] - p0[:2])
+            on.append(m)
+    return jnp.stack(pts), jnp.stack(on)
+
+
+def ground_hull_distance(points: jax.Array, p: jax.Array, on=None) -> jax.Array:
+    """Signed distance of ``p`` from the convex hull of the points ``on`` [m] (traced).
+
+    ``max_e(n_e . (p - a_e))`` over the hull's edges, as :func:`support_distance`: negative
+    inside, positive outside. An ordered pair ``a -> b`` of points on is an edge where
+    no point on lies to its right (counter-clockwise hull); its outward normal points right.
+    Every pair is tried (``K (K - 1)``, written out: the shape never changes with ``on``).
+    With the points on all on one line (or one point) the distance is to the nearest of
+    them; with none, ``+inf``.
+
+    Args:
+      points: ``(K, 2)`` the ground points.
+      p: the point ``(2,)``.
+      on: optional ``(K,)`` 0/1 per point, 1 where its foot is in contact (default all).
+    """
+    k = points.shape[0]
+    dtype = p.dtype
+    act = [jnp.ones((), bool) if on is None else on[i] > 0.5 for i in range(k)]
+    inf = jnp.asarray(jnp.inf, dtype)
+    best = -inf
+    tol = 1e-6  # [m]: float32 rounding of points a few decimetres apart
+    area = jnp.zeros((), bool)
+    for a in range(k):
+        for b in range(k):
+            if a == b:
+                continue
+            e = points[b] - points[a]
+            length = jnp.sqrt(e[0] ** 2 + e[1] ** 2)
+            safe = jnp.where(length > tol, length, 1.0)
+            edge = act[a] & act[b] & (length > tol)
+            left = jnp.zeros((), bool)
+            for c in range(k):
+                if c in (a, b):
+                    continue
+                d = points[c] - points[a]
+                right = (e[1] * d[0] - e[0] * d[1]) / safe
+                edge = edge & (~act[c] | (right <= tol))
+                left = left | (act[c] & (right < -tol))
+            value = (e[1] * (p[0] - points[a][0]) - e[0] * (p[1] - points[a][1])) / safe
+            best = jnp.maximum(best, jnp.where(edge, value, -inf))
+            area = area | (edge & left)  # a point off the edge's line: the hull has area
+    # Points on in a line (or fewer than three) bound no area: the nearest one's distance.
+    nearest = inf
+    for a in range(k):
+        r = jnp.sqrt((p[0] - points[a][0]) ** 2 + (p[1] - points[a][1]) ** 2)
+        nearest = jnp.minimum(nearest, jnp.where(act[a], r, inf))
+    return jnp.where(area, best, nearest)
+
+
 def contact_quantities(
     robot: Robot,
     wrench: jax.Array,
@@ -193,10 +263,11 @@ def contact_quantities(
 ) -> ContactQuantities:
     """ZMP, support-region test, normal force and friction ratio of the contact wrench.
 
-    For point feet (``robot.point_feet``) everything is in world-aligned axes about the
-    first contact site (a point foot's site turns with its shank), and the support region
-    is the polygon of the feet in contact where they stand
-    (:func:`feet_polygon_distance`).
+    For feet on the ground (``robot.point_feet``) everything is in world-aligned axes about
+    the first contact site (a point foot's site turns with its shank), and the support
+    region is the polygon of the feet in contact where they stand
+    (:func:`feet_polygon_distance`; with flat feet, the hull of their sole corners and the
+    point feet, :func:`ground_hull_distance`).
 
     Args:
       robot: the robot.
@@ -231,8 +302,12 @@ def contact_quantities(
     zmp_local = jnp.stack([-m_l[1] / fz_safe, m_l[0] / fz_safe])
     if robot.point_feet:
         zmp = p0 + jnp.concatenate([zmp_local, jnp.zeros(1, zmp_local.dtype)])
-        feet = jnp.stack([p[:2] - p0[:2] for p, _ in frames])
-        dist = feet_polygon_distance(robot, feet, zmp_local, contact_mask)
+        if robot.sole_corners:  # flat feet: the hull of every ground point in contact
+            pts, on = ground_points(robot, frames, contact_mask)
+            dist = ground_hull_distance(pts, zmp_local, on)
+        else:
+            feet = jnp.stack([p[:2] - p0[:2] for p, _ in frames])
+            dist = feet_polygon_distance(robot, feet, zmp_local, contact_mask)
     else:
         zmp = p0 + la.matmul(R0, jnp.concatenate([zmp_local, jnp.zeros(1, zmp_local.dtype)]))
         if len(robot.soles) > 1:  # the span of the soles where they stand

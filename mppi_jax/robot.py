@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import jax
@@ -129,6 +129,12 @@ class Robot:
         around their centre at the keyframe, seen from above: the order in which the feet
         in contact bound the support polygon (:func:`mppi_jax.contact.feet_polygon_distance`).
         Empty for feet with soles.
+      sole_corners: with ``support_sites=None``, per contact site the ground points of its
+        sole in the site's own frame ``((x, y, z), ...)`` [m]: empty for a point foot (its
+        ground point is the site), three or more for a flat foot (``load_robot``'s
+        ``sole_corners``). Empty altogether where no foot has corners. With any, the support
+        polygon is the convex hull of the ground points of the feet in contact
+        (:func:`mppi_jax.contact.ground_hull_distance`).
     """
 
     mj_model: mujoco.MjModel
@@ -160,6 +166,7 @@ class Robot:
     soles: tuple[tuple[float, float], ...] = ()
     rotations: tuple[tuple[int, int], ...] = ()
     feet_order: tuple[int, ...] = ()
+    sole_corners: tuple[tuple[tuple[float, float, float], ...], ...] = ()
 
     @property
     def nc(self) -> int:
@@ -168,7 +175,11 @@ class Robot:
 
     @property
     def point_feet(self) -> bool:
-        """Whether the contacts are point feet whose support polygon the feet in contact span."""
+        """Whether the feet stand on the ground plane (``support_sites=None`` at load).
+
+        Their support polygon is the one the feet in contact span (point feet, and flat
+        feet by their ``sole_corners``), in world-aligned axes.
+        """
         return bool(self.feet_order)
 
     @property
@@ -384,6 +395,7 @@ def load_robot(
     terms: str = "auto",
     linalg: str = "unrolled",
     jcdot: str = "analytic",
+    sole_corners: Mapping[str, Sequence[str]] | None = None,
 ) -> Robot:
     """Loads an MJCF model into a validated, immutable :class:`Robot`.
 
@@ -404,7 +416,8 @@ def load_robot(
         contact on the ground.
       contact_rows: per contact site, which of ``("fx", "fy", "fz", "mx", "my", "mz")`` are
         constrained. By default the rows whose Jacobian is not identically zero (for a planar
-        leg: fx, fz, my), found at several random configurations.
+        leg: fx, fz, my), found at several random configurations; with ``support_sites=None``
+        ``("fx", "fy", "fz")`` for a point foot and all six for a flat one.
       keyframe: the stance keyframe (name or index) that gives ``q0``.
       terms: where the dynamics gets ``M``, ``h``, ``Jc``, ``Jcdot qd`` and the contact frames:
         ``"planar"`` (closed forms; planar trees only), ``"mjx"``, or ``"auto"``: ``"planar"``
@@ -412,6 +425,11 @@ def load_robot(
       linalg: ``"unrolled"`` (written-out Cholesky) or ``"lapack"`` (``jax.scipy.linalg``).
       jcdot: ``"analytic"`` (MJX's ``jac_dot``; falls back to ``"jvp"`` with a warning where
         this MJX lacks it) or ``"jvp"``. Used on the MJX path only.
+      sole_corners: with ``support_sites=None``, flat feet: a contact site's name to the
+        names of three or more sites on the same body at its sole's corners (on the ground
+        at the keyframe). Such a foot may carry moments (its rows default to all six) and
+        its corners, not its site, bound the support polygon with the other feet's ground
+        points.
 
     Returns:
       The robot.
@@ -444,15 +462,22 @@ def load_robot(
         raise ValueError("contact_sites is empty: name at least one contact frame site.")
     sites = tuple(_site_id(m, s, "contact frame") for s in contact_sites)
     point_feet = support_sites is None
+    corners = _sole_corners(m, sites, contact_sites, sole_corners, point_feet)
     if point_feet:
+        flat = [bool(c) for c in corners]
         if contact_rows is None:
-            contact_rows = [("fx", "fy", "fz")] * len(sites)
-        if any(set(r) - {"fx", "fy", "fz"} or "fz" not in r for r in contact_rows):
+            contact_rows = [WRENCH_ROWS if f else ("fx", "fy", "fz") for f in flat]
+        if len(contact_rows) != len(sites):
             raise ValueError(
-                f"support_sites=None makes the contacts point feet; their contact_rows "
-                f"{[tuple(r) for r in contact_rows]!r} must be forces only, with fz (a point "
-                "foot carries no moment): e.g. ('fx', 'fy', 'fz') for each."
+                f"contact_rows has {len(contact_rows)} entries for {len(sites)} contact sites."
             )
+        for name, r, f in zip(contact_sites, contact_rows, flat):
+            if "fz" not in r or (not f and set(r) - {"fx", "fy", "fz"}):
+                raise ValueError(
+                    f"support_sites=None: the contact rows {tuple(r)!r} of {name!r} must "
+                    "have fz, and a point foot forces only (it carries no moment): e.g. "
+                    "('fx', 'fy', 'fz'); give a flat foot its sole_corners."
+                )
         pairs, ends = [], []
     else:
         pairs = _support_pairs(support_sites, len(sites))
@@ -475,8 +500,10 @@ def load_robot(
     q0 = d.qpos.copy()
 
     feet_order: tuple[int, ...] = ()
+    offsets: tuple = ()
     if point_feet:
-        feet_order, region, xs = _feet_polygon(m, d, sites, contact_sites)
+        offsets = _corner_offsets(d, sites, corners)
+        feet_order, region, xs = _feet_polygon(m, d, sites, contact_sites, offsets)
     # Each sole along its own contact frame's x axis, and their span along the first's.
     soles, span = [], []
     R0 = d.site_xmat[sites[0]].reshape(3, 3)
@@ -563,29 +590,79 @@ def load_robot(
         soles=tuple(soles) if len(soles) == len(sites) else (),
         rotations=rotations,
         feet_order=feet_order,
+        sole_corners=offsets if any(offsets) else (),
     )
 
 
-def _feet_polygon(m: mujoco.MjModel, d: mujoco.MjData, sites, names):
-    """Point feet at the keyframe: their counter-clockwise order, the polygon, its x span.
+def _sole_corners(m: mujoco.MjModel, sites, names, sole_corners, point_feet) -> list:
+    """Per contact site the site ids of its sole's corners (empty for a point foot)."""
+    if sole_corners is None:
+        return [() for _ in sites]
+    if not point_feet:
+        raise ValueError(
+            "sole_corners goes with support_sites=None (feet on the ground plane); with "
+            "(heel, toe) support sites the sole is that pair."
+        )
+    unknown = sorted(set(sole_corners) - set(names))
+    if unknown:
+        raise ValueError(f"sole_corners names {unknown}, not among contact_sites {list(names)}.")
+    out = []
+    for sid, name in zip(sites, names):
+        ids = tuple(_site_id(m, c, "sole corner") for c in sole_corners.get(name, ()))
+        if ids and len(ids) < 3:
+            raise ValueError(
+                f"sole_corners[{name!r}] has {len(ids)} sites: a flat foot needs three or more "
+                "corners to bound its sole."
+            )
+        for c in ids:
+            if int(m.site_bodyid[c]) != int(m.site_bodyid[sid]):
+                raise ValueError(
+                    f"sole corner {mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_SITE, c)!r} is not "
+                    f"on the body of {name!r}: put the corner sites on the foot's own body."
+                )
+        out.append(ids)
+    return out
+
+
+def _corner_offsets(d: mujoco.MjData, sites, corners) -> tuple:
+    """Each corner in its contact site's frame at the keyframe (constant: the same body)."""
+    out = []
+    for sid, ids in zip(sites, corners):
+        R = d.site_xmat[sid].reshape(3, 3)
+        out.append(
+            tuple(tuple(float(v) for v in R.T @ (d.site_xpos[c] - d.site_xpos[sid])) for c in ids)
+        )
+    return tuple(out)
+
+
+def _feet_polygon(m: mujoco.MjModel, d: mujoco.MjData, sites, names, offsets=()):
+    """Feet on the ground at the keyframe: their counter-clockwise order, polygon, x span.
 
     The polygon is in world-aligned axes about the first contact site (what
-    :func:`mppi_jax.contact.contact_quantities` uses for point feet).
+    :func:`mppi_jax.contact.contact_quantities` uses for feet on the ground), spanned by
+    each point foot's site and each flat foot's sole corners.
 
     Raises:
-      ValueError: for fewer than three feet, or feet whose ground points span no area.
+      ValueError: for fewer than three ground points, or ground points that span no area.
     """
-    if len(sites) < 3:
+    ground = []
+    for i, s in enumerate(sites):
+        R = d.site_xmat[s].reshape(3, 3)
+        own = offsets[i] if offsets and offsets[i] else ((0.0, 0.0, 0.0),)
+        ground += [d.site_xpos[s] + R @ np.asarray(o) for o in own]
+    if len(ground) < 3:
         raise ValueError(
-            f"support_sites=None (point feet) needs at least three contact sites to bound a "
-            f"support polygon; got {list(names)}. Give a foot with a sole its (heel, toe) sites."
+            f"support_sites=None (feet on the ground) needs at least three ground points to "
+            f"bound a support polygon; got {list(names)}. Give a foot with a sole its (heel, "
+            "toe) sites, or a flat foot its sole_corners."
         )
+    g = np.array(ground)[:, :2] - d.site_xpos[sites[0]][:2]
     p = np.array([d.site_xpos[s][:2] for s in sites]) - d.site_xpos[sites[0]][:2]
     centre = p.mean(axis=0)
     angle = np.arctan2(p[:, 1] - centre[1], p[:, 0] - centre[0])
     order = tuple(int(i) for i in np.argsort(angle, kind="stable"))
     try:
-        region = support_region_from_points(p)
+        region = support_region_from_points(g)
     except ValueError as err:
-        raise ValueError(f"the point feet {list(names)} at the keyframe: {err}") from err
-    return order, region, [float(p[:, 0].min()), float(p[:, 0].max())]
+        raise ValueError(f"the feet {list(names)} at the keyframe: {err}") from err
+    return order, region, [float(g[:, 0].min()), float(g[:, 0].max())]
