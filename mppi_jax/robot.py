@@ -24,10 +24,10 @@ from mujoco import mjx
 from mppi_jax.dynamics.manifold import position_map
 from mppi_jax.dynamics.options import resolve_options
 from mppi_jax.dynamics.planar import PlanarTree
+from mppi_jax.ground import corner_offsets, feet_polygon, site_id, sole_corner_sites
 from mppi_jax.support import (
     SupportRegion,
     support_region_from_interval,
-    support_region_from_points,
 )
 
 __all__ = ["Robot", "load_robot", "model_path", "MODELS", "actuation", "joint_chain"]
@@ -264,21 +264,6 @@ def _unflatten(aux: _Static, children) -> Robot:
 jax.tree_util.register_pytree_node(Robot, _flatten, _unflatten)
 
 
-def _site_id(m: mujoco.MjModel, name: str, role: str) -> int:
-    sid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, name)
-    if sid < 0:
-        have = [m.site(i).name for i in range(m.nsite)]
-        raise ValueError(
-            f"the model has no site {name!r} for the {role}; "
-            f"its sites are {have}. Add <site name={name!r}/> to the foot body, pass "
-            "another name, or let mppi_jax.prepare_model infer the sites from the foot's "
-            "geometry (mppi-leg check-model FILE shows what it infers)."
-        )
-    if m.site_bodyid[sid] == 0:
-        raise ValueError(f"site {name!r} ({role}) is on the world body; it must be on the robot.")
-    return sid
-
-
 def _support_pairs(support_sites, n: int) -> list[tuple[str, str]]:
     """``support_sites`` as one ``(heel, toe)`` pair of names per contact site."""
     given = list(support_sites)
@@ -460,9 +445,9 @@ def load_robot(
 
     if not contact_sites:
         raise ValueError("contact_sites is empty: name at least one contact frame site.")
-    sites = tuple(_site_id(m, s, "contact frame") for s in contact_sites)
+    sites = tuple(site_id(m, s, "contact frame") for s in contact_sites)
     point_feet = support_sites is None
-    corners = _sole_corners(m, sites, contact_sites, sole_corners, point_feet)
+    corners = sole_corner_sites(m, sites, contact_sites, sole_corners, point_feet)
     if point_feet:
         flat = [bool(c) for c in corners]
         if contact_rows is None:
@@ -481,7 +466,7 @@ def load_robot(
         pairs, ends = [], []
     else:
         pairs = _support_pairs(support_sites, len(sites))
-        ends = [tuple(_site_id(m, s, "support region") for s in pair) for pair in pairs]
+        ends = [tuple(site_id(m, s, "support region") for s in pair) for pair in pairs]
 
     if isinstance(keyframe, str):
         k = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_KEY, keyframe)
@@ -502,8 +487,8 @@ def load_robot(
     feet_order: tuple[int, ...] = ()
     offsets: tuple = ()
     if point_feet:
-        offsets = _corner_offsets(d, sites, corners)
-        feet_order, region, xs = _feet_polygon(m, d, sites, contact_sites, offsets)
+        offsets = corner_offsets(d, sites, corners)
+        feet_order, region, xs = feet_polygon(d, sites, contact_sites, offsets)
     # Each sole along its own contact frame's x axis, and their span along the first's.
     soles, span = [], []
     R0 = d.site_xmat[sites[0]].reshape(3, 3)
@@ -592,77 +577,3 @@ def load_robot(
         feet_order=feet_order,
         sole_corners=offsets if any(offsets) else (),
     )
-
-
-def _sole_corners(m: mujoco.MjModel, sites, names, sole_corners, point_feet) -> list:
-    """Per contact site the site ids of its sole's corners (empty for a point foot)."""
-    if sole_corners is None:
-        return [() for _ in sites]
-    if not point_feet:
-        raise ValueError(
-            "sole_corners goes with support_sites=None (feet on the ground plane); with "
-            "(heel, toe) support sites the sole is that pair."
-        )
-    unknown = sorted(set(sole_corners) - set(names))
-    if unknown:
-        raise ValueError(f"sole_corners names {unknown}, not among contact_sites {list(names)}.")
-    out = []
-    for sid, name in zip(sites, names):
-        ids = tuple(_site_id(m, c, "sole corner") for c in sole_corners.get(name, ()))
-        if ids and len(ids) < 3:
-            raise ValueError(
-                f"sole_corners[{name!r}] has {len(ids)} sites: a flat foot needs three or more "
-                "corners to bound its sole."
-            )
-        for c in ids:
-            if int(m.site_bodyid[c]) != int(m.site_bodyid[sid]):
-                raise ValueError(
-                    f"sole corner {mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_SITE, c)!r} is not "
-                    f"on the body of {name!r}: put the corner sites on the foot's own body."
-                )
-        out.append(ids)
-    return out
-
-
-def _corner_offsets(d: mujoco.MjData, sites, corners) -> tuple:
-    """Each corner in its contact site's frame at the keyframe (constant: the same body)."""
-    out = []
-    for sid, ids in zip(sites, corners):
-        R = d.site_xmat[sid].reshape(3, 3)
-        out.append(
-            tuple(tuple(float(v) for v in R.T @ (d.site_xpos[c] - d.site_xpos[sid])) for c in ids)
-        )
-    return tuple(out)
-
-
-def _feet_polygon(m: mujoco.MjModel, d: mujoco.MjData, sites, names, offsets=()):
-    """Feet on the ground at the keyframe: their counter-clockwise order, polygon, x span.
-
-    The polygon is in world-aligned axes about the first contact site (what
-    :func:`mppi_jax.contact.contact_quantities` uses for feet on the ground), spanned by
-    each point foot's site and each flat foot's sole corners.
-
-    Raises:
-      ValueError: for fewer than three ground points, or ground points that span no area.
-    """
-    ground = []
-    for i, s in enumerate(sites):
-        R = d.site_xmat[s].reshape(3, 3)
-        own = offsets[i] if offsets and offsets[i] else ((0.0, 0.0, 0.0),)
-        ground += [d.site_xpos[s] + R @ np.asarray(o) for o in own]
-    if len(ground) < 3:
-        raise ValueError(
-            f"support_sites=None (feet on the ground) needs at least three ground points to "
-            f"bound a support polygon; got {list(names)}. Give a foot with a sole its (heel, "
-            "toe) sites, or a flat foot its sole_corners."
-        )
-    g = np.array(ground)[:, :2] - d.site_xpos[sites[0]][:2]
-    p = np.array([d.site_xpos[s][:2] for s in sites]) - d.site_xpos[sites[0]][:2]
-    centre = p.mean(axis=0)
-    angle = np.arctan2(p[:, 1] - centre[1], p[:, 0] - centre[0])
-    order = tuple(int(i) for i in np.argsort(angle, kind="stable"))
-    try:
-        region = support_region_from_points(g)
-    except ValueError as err:
-        raise ValueError(f"the feet {list(names)} at the keyframe: {err}") from err
-    return order, region, [float(g[:, 0].min()), float(g[:, 0].max())]
