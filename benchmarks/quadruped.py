@@ -24,13 +24,13 @@ With ``--plant mjx`` the pose cases run on the MJX plant instead, ``--batch`` ep
 (cases x seeds) at once in one program (:func:`mppi_jax.robots.quadruped.run_quadruped_mjx_batch`);
 the lifts always run on the C plant (their schedule switches the contact set on the host).
 
-``--tick``: instead, the controller's tick with the feet's load split by the task (the
-default) and without (``share_load=False``), interleaved call by call in one process on the
+``--tick``: instead, the controller's tick with the feet's load split by the task
+(``--share-load``) and without (the default), interleaved call by call in one process on the
 model's own prediction from the stance, the compile apart; writes ``tick.json`` beside
 ``--out``.
 
 Usage: ``python benchmarks/quadruped.py [--seeds 0 1 2 3 4] [--cases ...] [--lift RR]
-[--plant c|mjx] [--batch 65] [--tick]``.
+[--plant c|mjx] [--batch 65] [--share-load] [--tick]``.
 Writes a table (stdout and ``--out`` .md) and the JSON beside it (atomically).
 """
 
@@ -174,9 +174,11 @@ def main(argv=None):
     p.add_argument("--plant", default="c", choices=("c", "mjx"), help="the pose cases' plant")
     p.add_argument("--batch", type=int, default=65, help="mjx: episodes per program")
     p.add_argument(
-        "--no-share-load",
-        action="store_true",
-        help="the torques as sampled (no least-squares split of the feet's loads)",
+        "--share-load",
+        action=argparse.BooleanOptionalAction,
+        default=False,
+        help="the pose task's least-squares split of the feet's loads (off: the torques as "
+        "sampled, the family's default)",
     )
     p.add_argument("--out", default="benchmarks/results/quadruped/pose.md")
     p.add_argument("--tick", action="store_true", help="instead: the tick, split against not")
@@ -186,7 +188,7 @@ def main(argv=None):
         return
 
     robot = qp.load_quadruped()
-    task = qp.pose_task(robot, share_load=not a.no_share_load)
+    task = qp.pose_task(robot, share_load=a.share_load)
     ctrl = qp.make_controller(robot, task, num_samples=a.samples)
     rows = []
     runs = []
@@ -235,7 +237,8 @@ def main(argv=None):
     lines = [
         f"# Quadruped on the {'MJX' if a.plant == 'mjx' else 'MuJoCo C'} plant ({machine}; "
         f"N = {ctrl.config.num_samples}, "
-        f"T = {ctrl.config.horizon} x {ctrl.config.rollout_dt * 1e3:.0f} ms)",
+        f"T = {ctrl.config.horizon} x {ctrl.config.rollout_dt * 1e3:.0f} ms; "
+        f"load split {'on' if a.share_load else 'off'})",
         "",
         "| case | passed | final pos err [mm] (max) | final angle err [mrad] (max) | "
         "within since [s] (max) | max slip [mm] | min fz down [N] | tick median [ms] | "
@@ -271,7 +274,10 @@ def main(argv=None):
     out = Path(a.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     write_atomic(out, table)
-    write_atomic(out.with_suffix(".json"), dumps({"machine": machine, "rows": rows}))
+    config = {"share_load": a.share_load, "num_samples": ctrl.config.num_samples}
+    write_atomic(
+        out.with_suffix(".json"), dumps({"machine": machine, "config": config, "rows": rows})
+    )
 
 
 if __name__ == "__main__":
