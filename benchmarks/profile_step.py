@@ -13,9 +13,14 @@ builds the controller, compiles it, and reports
 - from a ``jax.profiler`` trace of ``--trace-ticks`` ticks: device kernels per tick, device
   busy time per tick, memory copies per tick, and the kernels that take the most time.
 
+``--model quadruped`` profiles the quadruped family's controller (the pose task; its
+defaults but for the variant's fields and ``--samples`` / ``--horizon``; use
+``off:1`` for its own joint-stop setting).
+
 Usage::
 
     python benchmarks/profile_step.py --samples 100 --horizon 5 --variants branch:1 always:1
+    python benchmarks/profile_step.py --model quadruped --samples 256 --horizon 10 --variants off:1
 """
 
 from __future__ import annotations
@@ -133,18 +138,24 @@ def _profile(a, v: str) -> dict:
     if rest[1:] and rest[1] not in ("packed", "leaves"):
         raise SystemExit(f"variant {v!r}: the layout must be 'packed' or 'leaves'.")
     fused_kernel.PACK = rest[1] == "packed" if rest[1:] else default
-    robot = mj.load_robot(a.model)
-    ctrl = planar_leg.make_controller(
-        robot,
-        planar_leg.goal_task(robot),
-        num_samples=a.samples,
-        horizon=a.horizon,
-        joint_stops=joint_stops,
-        scan_unroll=int(unroll),
-        rollout=rest[0] if rest else "auto",
-    )
-    x, z = planar_leg.stance(robot)
-    params = ctrl.make_params(goal=(x + 0.03, z - 0.03))
+    options = {
+        "num_samples": a.samples,
+        "horizon": a.horizon,
+        "joint_stops": joint_stops,
+        "scan_unroll": int(unroll),
+        "rollout": rest[0] if rest else "auto",
+    }
+    if a.model == "quadruped":  # its family: the pose task, the trunk 3 cm forward
+        from mppi_jax.robots import quadruped
+
+        robot = quadruped.load_quadruped()
+        ctrl = quadruped.make_controller(robot, quadruped.pose_task(robot), **options)
+        params = ctrl.make_params(goal=robot.q0[:3] + np.array([0.03, 0.0, 0.0]))
+    else:
+        robot = mj.load_robot(a.model)
+        ctrl = planar_leg.make_controller(robot, planar_leg.goal_task(robot), **options)
+        x, z = planar_leg.stance(robot)
+        params = ctrl.make_params(goal=(x + 0.03, z - 0.03))
     state = [ctrl.init(params, robot.q0, jax.random.PRNGKey(0))]
     q_np = np.asarray(robot.q0, np.float32)
     qd_np = np.zeros(robot.nv, np.float32)
@@ -168,7 +179,7 @@ def _profile(a, v: str) -> dict:
 
     @jax.jit
     def trivial(q, qd):
-        return q + qd
+        return q[: qd.shape[0]] + qd  # (nq may exceed nv: a quaternion)
 
     def floor():
         # The same transfers around a program that does nothing: the floor of a tick.
