@@ -18,9 +18,11 @@ A trunk pose ``(p, R)`` is holdable when:
   with vertical forces ``f_i >= fz_min``, ``sum f_i = W`` and ``sum f_i p_i = W c`` (``c``
   the centre of mass over the ground), that is the point ``(c - fz_min/W sum p_i) / (1 -
   n fz_min / W)`` inside the polygon of the feet in contact, and it is asked to be at least
-  ``com_margin`` inside. The margin leaves the centre of pressure room for the approach:
-  the task's ``zmp_margin`` plus ``z_com a / g``, ``a = gain x max_speed`` the largest
-  acceleration of the goal-seeking velocity (a table-cart bound), by default.
+  ``com_margin`` inside. The margin leaves the centre of pressure room for the approach
+  and for the samples' noise: the task's ``zmp_margin`` plus ``z_com a / g``, ``a = gain x
+  max_speed`` the largest acceleration of the goal-seeking velocity (a table-cart bound),
+  plus, from the family's controller, how far a tick's torque noise throws the ZMP
+  (:func:`mppi_jax.robots.quadruped.margins.noise_margin`), by default.
 
 The search per tick (a vmap over candidates, fixed shapes): the whole step to the goal and
 its ``1/2 ... 1/16``, and each of the six pose coordinates' part of it alone (so that the
