@@ -695,7 +695,7 @@ def test_governor_skips_its_search_once_stalled(robot32, governor):
     init, update = governor
     goal = robot32.q0[:3] + np.array([0.3, 0.0, 0.0])
     pose, state, params = _govern(robot32, governor, goal, None, 40)
-    assert np.all(np.isfinite(np.asarray(state.stalled)))  # stopped short, remembered
+    assert bool(state.stalled)  # stopped short, the question remembered
     q = jnp.asarray(robot32.q0, robot32.dtype)
     load = params.fz_min / (robot32.mj_model.body_mass.sum() * 9.81)
 
@@ -705,7 +705,8 @@ def test_governor_skips_its_search_once_stalled(robot32, governor):
 
     again, st = tick(state, params.goal_pos, params.com_margin)
     np.testing.assert_array_equal(np.asarray(again), pose)
-    np.testing.assert_array_equal(np.asarray(st.stalled), np.asarray(state.stalled))
+    assert bool(st.stalled)
+    np.testing.assert_array_equal(np.asarray(st.asked), np.asarray(state.asked))
     # A smaller margin: the search runs and the reference moves on toward the goal.
     on, st = tick(state, params.goal_pos, 0.5 * params.com_margin)
     assert float(on[0]) > float(pose[0]) + 1e-3
@@ -713,4 +714,4 @@ def test_governor_skips_its_search_once_stalled(robot32, governor):
     near = robot32.q0[:3] + np.array([0.02, 0.0, 0.0])
     back, st = tick(state, near, params.com_margin)
     np.testing.assert_allclose(np.asarray(back[:3]), near, atol=1e-6)
-    assert np.all(np.isnan(np.asarray(st.stalled)))
+    assert not bool(st.stalled)

@@ -69,13 +69,15 @@ class GovernorState(NamedTuple):
     Attributes:
       pose: the reference trunk pose ``(7,)``: position and unit quaternion.
       angles: the leg joint angles that hold it ``(n_legs_joints,)`` (the IK warm start).
-      stalled: what the last search was asked (the goal, the contact set, the margins and
-        the load, concatenated) when it moved nothing, else NaN: the search is skipped
-        while the question is the same.
+      asked: what the last search was asked (the goal, the contact set, the margins and
+        the load, concatenated).
+      stalled: whether that search moved nothing (a boolean scalar): the search is then
+        skipped while the question is the same.
     """
 
     pose: jax.Array
     angles: jax.Array
+    asked: jax.Array
     stalled: jax.Array
 
 
@@ -159,7 +161,10 @@ def make_governor(robot: Robot, pos_weight: float, rot_weight: float):
         q = jnp.asarray(q)
         n_key = 3 + 4 + len(robot.contact_sites) + 3
         return GovernorState(
-            pose=q[0:7], angles=q[act], stalled=jnp.full((n_key,), jnp.nan, q.dtype)
+            pose=q[0:7],
+            angles=q[act],
+            asked=jnp.zeros((n_key,), q.dtype),
+            stalled=jnp.zeros((), bool),
         )
 
     def update(state, goal_pos, goal_quat, q, contact, limit_margin, com_margin, load, max_step):
@@ -194,20 +199,21 @@ def make_governor(robot: Robot, pos_weight: float, rot_weight: float):
             return (
                 jnp.where(move, poses[best], state.pose),
                 jnp.where(move, angles[best], state.angles),
-                jnp.where(move, jnp.nan, key),
+                key,
+                ~move,
             )
 
         # Skipped with the reference on the goal already (a reachable goal after its first
         # tick), or where the same question found nothing better last time.
         scalars = jnp.stack([limit_margin, com_margin, load]).astype(dtype)
         key = jnp.concatenate([goal_pos.astype(dtype), goal_quat.astype(dtype), contact, scalars])
-        asked = jnp.all(key == state.stalled)  # False while ``stalled`` is NaN
-        pose, th, stalled = jax.lax.cond(
-            (n > ON_GOAL) & ~asked,
+        same = state.stalled & jnp.all(key == state.asked)
+        pose, th, asked, stalled = jax.lax.cond(
+            (n > ON_GOAL) & ~same,
             search,
-            lambda _: (state.pose, state.angles, state.stalled),
+            lambda _: (state.pose, state.angles, state.asked, state.stalled),
             None,
         )
-        return pose, GovernorState(pose=pose, angles=th, stalled=stalled)
+        return pose, GovernorState(pose=pose, angles=th, asked=asked, stalled=stalled)
 
     return init, update
