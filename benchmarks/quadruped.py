@@ -52,31 +52,10 @@ from mppi_jax.files import dumps, write_atomic  # noqa: E402
 from mppi_jax.robots import quadruped as qp  # noqa: E402
 from mppi_jax.sim.mjx_plant import stack_params  # noqa: E402
 
-POSES = {
-    "stand": (0, 0, 0, 0, 0, 0),
-    "x+": (0.03, 0, 0, 0, 0, 0),
-    "x-": (-0.03, 0, 0, 0, 0, 0),
-    "y+": (0, 0.03, 0, 0, 0, 0),
-    "y-": (0, -0.03, 0, 0, 0, 0),
-    "z+": (0, 0, 0.03, 0, 0, 0),
-    "z-": (0, 0, -0.03, 0, 0, 0),
-    "roll+": (0, 0, 0, 0.15, 0, 0),
-    "roll-": (0, 0, 0, -0.15, 0, 0),
-    "pitch+": (0, 0, 0, 0, 0.15, 0),
-    "pitch-": (0, 0, 0, 0, -0.15, 0),
-    "yaw+": (0, 0, 0, 0, 0, 0.15),
-    "yaw-": (0, 0, 0, 0, 0, -0.15),
-    "z++": (0, 0, 0.15, 0, 0, 0),
-    "x++": (0.3, 0, 0, 0, 0, 0),
-    "x--": (-0.3, 0, 0, 0, 0, 0),
-    "y++": (0, 0.3, 0, 0, 0, 0),
-    "y--": (0, -0.3, 0, 0, 0, 0),
-    "roll++": (0, 0, 0, 0.8, 0, 0),
-    "pitch++": (0, 0, 0, 0, 0.8, 0),
-    "yaw++": (0, 0, 0, 0, 0, 0.8),
-}
-#: The cases whose goal is out of reach: judged against the governor's final reference.
-UNREACHABLE = ("z++", "x++", "x--", "y++", "y--", "roll++", "pitch++", "yaw++")
+#: The family's catalogue and its far goals.
+POSES = {**qp.POSES, **qp.FAR_POSES}
+#: The far cases: judged against the governor's final reference (the goal where in reach).
+UNREACHABLE = tuple(qp.FAR_POSES)
 
 
 def _metrics(log, name):

@@ -607,22 +607,6 @@ def _govern(robot, governor, goal, rpy, ticks, contact=(1, 1, 1, 1), params=None
     return np.asarray(pose, float), state, params
 
 
-CATALOGUE = {
-    "x+": (0.03, 0, 0, 0, 0, 0),
-    "x-": (-0.03, 0, 0, 0, 0, 0),
-    "y+": (0, 0.03, 0, 0, 0, 0),
-    "y-": (0, -0.03, 0, 0, 0, 0),
-    "z+": (0, 0, 0.03, 0, 0, 0),
-    "z-": (0, 0, -0.03, 0, 0, 0),
-    "roll+": (0, 0, 0, 0.15, 0, 0),
-    "roll-": (0, 0, 0, -0.15, 0, 0),
-    "pitch+": (0, 0, 0, 0, 0.15, 0),
-    "pitch-": (0, 0, 0, 0, -0.15, 0),
-    "yaw+": (0, 0, 0, 0, 0, 0.15),
-    "yaw-": (0, 0, 0, 0, 0, -0.15),
-}
-
-
 @pytest.fixture(scope="module")
 def shipped(robot32):
     """The family's controller as shipped (N = 128, T = 10); compiled once, where used."""
@@ -647,11 +631,11 @@ def test_controller_keeps_its_noise_from_the_edge(robot32, shipped):
     )
 
 
-@pytest.mark.parametrize("name", list(CATALOGUE))
+@pytest.mark.parametrize("name", [n for n in qp.POSES if n != "stand"])
 def test_governor_passes_a_reachable_goal(robot32, governor, shipped, name):
     """A goal the feet can hold is the reference at the first tick, exactly (with the
     family's controller's margin)."""
-    dx, dy, dz, r, p, y = CATALOGUE[name]
+    dx, dy, dz, r, p, y = qp.POSES[name]
     params = shipped.make_params(goal=robot32.q0[:3] + [dx, dy, dz], rpy=(r, p, y)).task
     pose, _, params = _govern(robot32, governor, None, None, 1, params=params)
     np.testing.assert_allclose(pose[:3], np.asarray(params.goal_pos), atol=1e-6)

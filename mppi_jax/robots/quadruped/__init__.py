@@ -36,12 +36,21 @@ from mppi_jax.robots.quadruped.model import (
     trunk_velocity,
     why_not_quadruped,
 )
-from mppi_jax.robots.quadruped.tasks import WEIGHTS, PoseParams, goal_quat, pose_task
+from mppi_jax.robots.quadruped.tasks import (
+    FAR_POSES,
+    POSES,
+    WEIGHTS,
+    PoseParams,
+    goal_quat,
+    pose_task,
+)
 
 __all__ = [
     "NAME",
     "MODELS",
     "LEGS",
+    "POSES",
+    "FAR_POSES",
     "WEIGHTS",
     "Phase",
     "PoseParams",

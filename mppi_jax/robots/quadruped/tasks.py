@@ -50,7 +50,16 @@ from mppi_jax.robots.quadruped.model import (
 from mppi_jax.task import check_array, check_scalar, check_weights
 from mppi_jax.types import Task
 
-__all__ = ["WEIGHTS", "WEIGHT_DOCS", "PoseParams", "pose_task", "default_weights", "goal_quat"]
+__all__ = [
+    "WEIGHTS",
+    "WEIGHT_DOCS",
+    "POSES",
+    "FAR_POSES",
+    "PoseParams",
+    "pose_task",
+    "default_weights",
+    "goal_quat",
+]
 
 #: Default weight of each term; a unit of each is about as bad as 1 cm off the goal.
 WEIGHTS = {
@@ -121,6 +130,37 @@ class PoseParams(NamedTuple):
     limit_margin: jax.Array
     com_margin: jax.Array
     weights: dict
+
+
+#: The trunk pose goals of the family's catalogue, ``name: (dx, dy, dz, roll, pitch, yaw)``
+#: from the stance [m, rad]: the stance, 3 cm along each axis, 0.15 rad about each.
+POSES = {
+    "stand": (0.0, 0.0, 0.0, 0.0, 0.0, 0.0),
+    "x+": (0.03, 0.0, 0.0, 0.0, 0.0, 0.0),
+    "x-": (-0.03, 0.0, 0.0, 0.0, 0.0, 0.0),
+    "y+": (0.0, 0.03, 0.0, 0.0, 0.0, 0.0),
+    "y-": (0.0, -0.03, 0.0, 0.0, 0.0, 0.0),
+    "z+": (0.0, 0.0, 0.03, 0.0, 0.0, 0.0),
+    "z-": (0.0, 0.0, -0.03, 0.0, 0.0, 0.0),
+    "roll+": (0.0, 0.0, 0.0, 0.15, 0.0, 0.0),
+    "roll-": (0.0, 0.0, 0.0, -0.15, 0.0, 0.0),
+    "pitch+": (0.0, 0.0, 0.0, 0.0, 0.15, 0.0),
+    "pitch-": (0.0, 0.0, 0.0, 0.0, -0.15, 0.0),
+    "yaw+": (0.0, 0.0, 0.0, 0.0, 0.0, 0.15),
+    "yaw-": (0.0, 0.0, 0.0, 0.0, 0.0, -0.15),
+}
+#: Far goals, as :data:`POSES`: 15 cm up, 30 cm forward, back and to either side, 0.8 rad
+#: about each axis. All but the yaw are out of reach: the reference governor stops short.
+FAR_POSES = {
+    "z++": (0.0, 0.0, 0.15, 0.0, 0.0, 0.0),
+    "x++": (0.3, 0.0, 0.0, 0.0, 0.0, 0.0),
+    "x--": (-0.3, 0.0, 0.0, 0.0, 0.0, 0.0),
+    "y++": (0.0, 0.3, 0.0, 0.0, 0.0, 0.0),
+    "y--": (0.0, -0.3, 0.0, 0.0, 0.0, 0.0),
+    "roll++": (0.0, 0.0, 0.0, 0.8, 0.0, 0.0),
+    "pitch++": (0.0, 0.0, 0.0, 0.0, 0.8, 0.0),
+    "yaw++": (0.0, 0.0, 0.0, 0.0, 0.0, 0.8),
+}
 
 
 def default_weights() -> dict:
