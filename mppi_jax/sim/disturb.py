@@ -263,14 +263,20 @@ def sensor(robot: Robot, sensing: Sensing) -> Callable:
     std_q[act_q] = sensing.q_noise
     std_v = np.full(robot.nv, sensing.base_noise)
     std_v[act_v] = sensing.qd_noise
+    # Quaternions of free and ball joints stay unit quaternions under the base's noise.
+    quats = [
+        int(m.jnt_qposadr[j]) + (3 if m.jnt_type[j] == mujoco.mjtJoint.mjJNT_FREE else 0)
+        for j in range(m.njnt)
+        if m.jnt_type[j] in (mujoco.mjtJoint.mjJNT_FREE, mujoco.mjtJoint.mjJNT_BALL)
+    ]
     buf = collections.deque(maxlen=sensing.delay + 1)
 
     def sense(k, q, qd):
         buf.append((q.copy(), qd.copy()))
         q_seen, qd_seen = buf[0]
-        return (
-            q_seen + rng.normal(0.0, 1.0, robot.nq) * std_q,
-            qd_seen + rng.normal(0.0, 1.0, robot.nv) * std_v,
-        )
+        q_out = q_seen + rng.normal(0.0, 1.0, robot.nq) * std_q
+        for a in quats:
+            q_out[a : a + 4] /= np.linalg.norm(q_out[a : a + 4])
+        return q_out, qd_seen + rng.normal(0.0, 1.0, robot.nv) * std_v
 
     return sense

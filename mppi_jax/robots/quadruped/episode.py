@@ -20,6 +20,7 @@ import mujoco
 import numpy as np
 
 from mppi_jax.plant import PlantParams, eq4, make_plant_params, to_ctrl
+from mppi_jax.sim import disturb
 from mppi_jax.sim.log import num_substeps, num_ticks
 
 __all__ = ["QuadrupedLog", "run_quadruped", "pose_metrics", "foot_geoms", "foot_radii", "DOWN_FZ"]
@@ -128,6 +129,9 @@ def run_quadruped(
     key=None,
     schedule: Callable | None = None,
     plant_model: mujoco.MjModel | None = None,
+    pushes=(),
+    error: disturb.ModelError | None = None,
+    sensing: disturb.Sensing | None = None,
 ) -> QuadrupedLog:
     """Runs the quadruped's controller in closed loop on the MuJoCo C plant.
 
@@ -145,15 +149,24 @@ def run_quadruped(
         contact mask, MPPI's mean restarts from zero (its corrections were about the old
         contact set's holding torque).
       plant_model: the plant's own ``MjModel`` (default the robot's).
+      pushes: :class:`mppi_jax.sim.disturb.Push` es on the plant (times from the start).
+      error: a :class:`mppi_jax.sim.disturb.ModelError`: the plant is the robot's model with
+        it applied (instead of ``plant_model``).
+      sensing: a :class:`mppi_jax.sim.disturb.Sensing`: what the controller measures.
 
     Returns:
       The :class:`QuadrupedLog`.
 
     Raises:
-      ValueError: on a bad duration or q0.
+      ValueError: on a bad duration or q0; on both ``error`` and ``plant_model``; on a bad
+        push, model error or sensing (as :mod:`mppi_jax.sim.disturb` says).
     """
     robot, task = controller.robot, controller.task
+    if error is not None and plant_model is not None:
+        raise ValueError("give the plant's model error or its plant_model, not both.")
     m = robot.mj_model if plant_model is None else plant_model
+    if error is not None:
+        m = disturb.plant_model(robot, error)
     dt = float(controller.config.dt)
     n = num_ticks(dt, duration)
     sub = num_substeps(robot, dt)
@@ -162,6 +175,8 @@ def run_quadruped(
     if q_init.shape != (robot.nq,) or not np.all(np.isfinite(q_init)):
         raise ValueError(f"q0 must be finite with shape ({robot.nq},); got {q0!r}.")
     key = jax.random.key(0) if key is None else key
+    plan = disturb.push_plan(robot, pushes, dt)
+    sense = None if sensing is None else disturb.sensor(robot, sensing)
     cdt = np.dtype(robot.dtype)
     feet = foot_geoms(robot)
     ground = set(np.flatnonzero(m.geom_bodyid == 0).tolist())
@@ -209,13 +224,16 @@ def run_quadruped(
                     state = state._replace(mppi=state.mppi._replace(mean=0.0 * state.mppi.mean))
                 params = new
         q, qd = d.qpos.copy(), d.qvel.copy()
+        qm, qdm = (q, qd) if sense is None else sense(k, q, qd)
         t0 = time.perf_counter()
-        out, state = controller.step(params, state, q.astype(cdt), qd.astype(cdt))
+        out, state = controller.step(params, state, qm.astype(cdt), qdm.astype(cdt))
         jax.block_until_ready((out, state))
         rows["compute_time"][k] = time.perf_counter() - t0
         tau_star = np.asarray(out.tau_star, dtype=float)
         q_des = np.asarray(out.q_des, dtype=float)
         ok = bool(out.ok)
+        if plan:
+            disturb.apply_pushes(d, plan, k)
         for s in range(sub):
             tau = eq4(robot, tau_star, q_des, d.qpos, d.qvel, plant)
             if not np.all(np.isfinite(tau)):

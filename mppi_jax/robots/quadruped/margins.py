@@ -19,6 +19,9 @@ inside the shrunk polygon:
   feet at the stance for the parameters' own ``sigma``;
 - the lift's margin over three feet (:func:`mppi_jax.robots.quadruped.lift.lift_margin`)
   is the task's ``zmp_margin`` plus :func:`noise_margin` on those three feet.
+
+And what balance can take from a push at all: :func:`ankle_bound`, the linear inverted
+pendulum's largest recoverable impulse in a direction (the CoP held at the polygon's edge).
 """
 
 from __future__ import annotations
@@ -28,8 +31,10 @@ import numpy as np
 
 from mppi_jax.robot import Robot
 from mppi_jax.robots.planar_biped.biped import contact_inverse_mass
+from mppi_jax.robots.quadruped.episode import foot_radii
+from mppi_jax.support import support_region_from_points
 
-__all__ = ["zmp_scatter", "step_sigma", "noise_margin"]
+__all__ = ["zmp_scatter", "step_sigma", "noise_margin", "ankle_bound"]
 
 
 def zmp_scatter(robot: Robot, q, step_sigma, contact_mask=None) -> np.ndarray:
@@ -76,3 +81,51 @@ def noise_margin(robot: Robot, sigma, config, q=None, contact_mask=None) -> floa
     q = robot.q0 if q is None else q
     spread = float(np.max(zmp_scatter(robot, q, step_sigma(robot, sigma, config), contact_mask)))
     return float(np.sqrt(2.0 * np.log(config.num_samples * config.horizon)) * spread)
+
+
+def ankle_bound(robot: Robot, q, direction, contact_mask=None) -> float:
+    """The ankle strategy's largest recoverable horizontal impulse along ``direction`` [N s].
+
+    The linear inverted pendulum, as :func:`mppi_jax.stress.ankle_bound` for the planar
+    robots: an impulse ``J`` moves the capture point ``c + v / omega`` by ``J / (M omega)``,
+    ``omega = sqrt(g / z)`` (``z`` the CoM's height over the ground points); the CoP can pull
+    it back only while it lies in the support polygon, so ``J <= M omega d``, ``d`` the
+    distance from the CoM's ground point to the polygon's edge along ``direction``. The
+    polygon is the hull of the ground points (each point foot's site less its sphere's
+    radius) of the feet in ``contact_mask`` (default all) at ``q``, from MuJoCo C.
+
+    Args:
+      robot: a quadruped (point feet on the ground).
+      q: the position ``(nq,)``.
+      direction: the push's horizontal direction ``(x, y)`` (any length but zero).
+      contact_mask: the feet down ``(nf,)`` (at least three).
+
+    Raises:
+      ValueError: on a zero or non-finite direction, fewer than three feet down, or a CoM
+        outside their polygon.
+    """
+    u = np.asarray(direction, float).ravel()
+    if u.shape != (2,) or not np.all(np.isfinite(u)) or np.linalg.norm(u) == 0:
+        raise ValueError(f"direction={direction!r} must be a finite nonzero (x, y).")
+    u = u / np.linalg.norm(u)
+    m = robot.mj_model
+    mask = np.ones(len(robot.contact_sites), bool) if contact_mask is None else contact_mask
+    mask = np.asarray(mask, float) > 0.5
+    if mask.sum() < 3:
+        raise ValueError(f"contact_mask={contact_mask!r}: a polygon needs three feet down.")
+    d = mujoco.MjData(m)
+    d.qpos[:] = np.asarray(q, float)
+    mujoco.mj_kinematics(m, d)
+    mujoco.mj_comPos(m, d)
+    sites = [int(s) for s, on in zip(robot.contact_sites, mask) if on]
+    radius = foot_radii(robot)[mask]
+    ground = np.array([d.site_xpos[s] for s in sites]) - radius[:, None] * np.array([0, 0, 1.0])
+    com = d.subtree_com[1]
+    mass = float(np.sum(m.body_mass[1:]))
+    omega = float(np.sqrt(-m.opt.gravity[2] / (com[2] - ground[:, 2].mean())))
+    region = support_region_from_points(ground[:, :2] - com[:2])
+    reach = region.normals @ u
+    inside = region.offsets
+    if np.any(inside <= 0):
+        raise ValueError("the CoM's ground point is outside the feet's polygon at q.")
+    return float(mass * omega * np.min(inside[reach > 0] / reach[reach > 0]))
