@@ -57,7 +57,8 @@ def table(doc: dict) -> str:
     rows = doc["rows"]
     lines = [
         f"# Quadruped under the catalogue's disturbances ({doc['machine']}; N = "
-        f"{doc['num_samples']}; seeds {doc['seeds']}; MuJoCo C plant)",
+        f"{doc['num_samples']}; seeds {doc['seeds']}; pushes of {doc['push_for'] * 1e3:.0f} ms; "
+        "MuJoCo C plant)",
         "",
         "| case | group | passed | final pos err [mm] (max) | final angle err [mrad] (max) | "
         "max slip [mm] | min fz [N] |",
@@ -106,6 +107,7 @@ def main(argv=None):
     groups = ["model", "sensing", "push"]
     p.add_argument("--groups", nargs="+", default=groups, choices=groups)
     p.add_argument("--criteria", nargs="+", default=["strict"], choices=["strict", "stands"])
+    p.add_argument("--push-for", type=float, default=qs.PUSH_FOR, help="a push's length [s]")
     p.add_argument("--cases", nargs="*", default=None, help="only these cases (names)")
     p.add_argument("--samples", type=int, default=None)
     p.add_argument("--jobs", type=int, default=1)
@@ -115,7 +117,7 @@ def main(argv=None):
         p.error(f"--jobs {a.jobs}: give at least 1.")
     units = [
         u
-        for u in qs.catalogue(a.seeds, a.criteria)
+        for u in qs.catalogue(a.seeds, a.criteria, a.push_for)
         if u.group in a.groups and (a.cases is None or u.case in a.cases)
     ]
     if not units:
@@ -127,6 +129,7 @@ def main(argv=None):
         "jax": jax.__version__,
         "num_samples": samples or qp.default_config(qp.load_quadruped()).num_samples,
         "seeds": a.seeds,
+        "push_for": a.push_for,
         "rows": [],
     }
     a.out.parent.mkdir(parents=True, exist_ok=True)
@@ -152,7 +155,15 @@ def main(argv=None):
                 keep(f.result())
     order = {tuple(u): i for i, u in enumerate(units)}
     doc["rows"].sort(
-        key=lambda r: order[(r["group"], r["case"], r["seed"], r.get("criterion", "strict"))]
+        key=lambda r: order[
+            (
+                r["group"],
+                r["case"],
+                r["seed"],
+                r.get("criterion", "strict"),
+                r.get("push_for", qs.PUSH_FOR),
+            )
+        ]
     )
     doc["wall_s"] = time.perf_counter() - t0
     write_atomic(path, dumps(doc))

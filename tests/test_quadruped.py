@@ -560,6 +560,32 @@ def test_a_goal_out_of_reach_forward_on_the_mujoco_plant(robot32, shipped):
 
 
 @pytest.mark.slow
+def test_a_push_and_a_payload_on_the_mujoco_plant(robot32, shipped):
+    """The catalogue's disturbances reach the plant and the controller holds them (seed 0):
+    a 20 ms push sideways of 15 % of the ankle bound sets the trunk moving at about the
+    impulse over the mass and the trunk comes back on four loaded feet; with a 1 kg payload
+    the model does not know the trunk still reaches 3 cm forward within 1 cm."""
+    from mppi_jax.robots.quadruped import stress as qs
+    from mppi_jax.robots.quadruped.margins import ankle_bound
+
+    j = 0.15 * ankle_bound(robot32, robot32.q0, (0.0, 1.0))
+    ok, why, m = qs.push_trial(shipped, (0.0, 1.0), j, 0)
+    assert ok, (why, m)
+    log = qp.run_quadruped(
+        shipped,
+        shipped.make_params(),
+        duration=1.1,
+        pushes=(mj.sim.disturb.Push(1.0, (0.0, j, 0.0)),),
+    )
+    mass = float(robot32.mj_model.body_mass.sum())
+    peak = float(log.qd[190:, 1].max())
+    assert 0.7 * j / mass < peak < 1.5 * j / mass, (peak, j / mass)
+    assert float(np.abs(log.qd[:199, 1]).max()) < 0.02  # still before the push
+    row = qs.run_disturbed(shipped, "model", "payload 1 kg", 0)
+    assert row["success"], row
+
+
+@pytest.mark.slow
 def test_mjx_plant_matches_the_c_plant(robot32, pose_controller):
     """A batch of two pose goals on the MJX plant: each episode the C plant's to 1e-4 (the
     state), 0.05 N (each foot's load) and 0.1 mm (slip); a second batch compiles nothing."""

@@ -264,10 +264,11 @@ def sensor(robot: Robot, sensing: Sensing) -> Callable:
     std_v = np.full(robot.nv, sensing.base_noise)
     std_v[act_v] = sensing.qd_noise
     # Quaternions of free and ball joints stay unit quaternions under the base's noise.
+    free, ball = int(mujoco.mjtJoint.mjJNT_FREE), int(mujoco.mjtJoint.mjJNT_BALL)
     quats = [
-        int(m.jnt_qposadr[j]) + (3 if m.jnt_type[j] == mujoco.mjtJoint.mjJNT_FREE else 0)
+        int(m.jnt_qposadr[j]) + (3 if int(m.jnt_type[j]) == free else 0)
         for j in range(m.njnt)
-        if m.jnt_type[j] in (mujoco.mjtJoint.mjJNT_FREE, mujoco.mjtJoint.mjJNT_BALL)
+        if int(m.jnt_type[j]) in (free, ball)
     ]
     buf = collections.deque(maxlen=sensing.delay + 1)
 

@@ -95,21 +95,27 @@ class Unit(NamedTuple):
       seed: the controller's PRNG seed (and the sensing noise's).
       criterion: a push's success: ``"strict"`` (every foot loaded at every tick) or
         ``"stands"`` (see the module's docstring).
+      push_for: a push's length [s] (the same impulse over a longer time is a smaller force).
     """
 
     group: str
     case: str
     seed: int
     criterion: str = "strict"
+    push_for: float = PUSH_FOR
 
 
-def catalogue(seeds, criteria=("strict",)) -> list[Unit]:
-    """Every unit of the catalogue for ``seeds`` (pushes once per criterion)."""
+def catalogue(seeds, criteria=("strict",), push_for=PUSH_FOR) -> list[Unit]:
+    """Every unit of the catalogue for ``seeds`` (pushes once per criterion, ``push_for`` long)."""
     units = []
     for seed in seeds:
         units += [Unit("model", name, int(seed)) for name in MODEL_ERRORS]
         units += [Unit("sensing", name, int(seed)) for name in SENSING]
-        units += [Unit("push", name, int(seed), c) for name in PUSH_DIRECTIONS for c in criteria]
+        units += [
+            Unit("push", name, int(seed), c, float(push_for))
+            for name in PUSH_DIRECTIONS
+            for c in criteria
+        ]
     return units
 
 
@@ -142,8 +148,10 @@ def run_disturbed(ctrl, group: str, case: str, seed: int) -> dict:
     return {"group": group, "case": case, "seed": seed, **m}
 
 
-def push_trial(ctrl, direction, impulse: float, seed: int, criterion: str = "strict"):
-    """A push of ``impulse`` [N s] along ``direction`` during the stance's hold.
+def push_trial(
+    ctrl, direction, impulse: float, seed: int, criterion: str = "strict", duration=PUSH_FOR
+):
+    """A push of ``impulse`` [N s] along ``direction`` over ``duration`` [s] in the hold.
 
     Returns:
       ``(recovered, why not, metrics)``.
@@ -151,7 +159,7 @@ def push_trial(ctrl, direction, impulse: float, seed: int, criterion: str = "str
     if criterion not in ("strict", "stands"):
         raise ValueError(f"criterion={criterion!r} must be 'strict' or 'stands'.")
     u = np.asarray(direction, float) / np.linalg.norm(direction)
-    push = disturb.Push(PUSH_AT, (impulse * u[0], impulse * u[1], 0.0), PUSH_FOR)
+    push = disturb.Push(PUSH_AT, (impulse * u[0], impulse * u[1], 0.0), duration)
     log = run_quadruped(
         ctrl,
         ctrl.make_params(),
@@ -187,7 +195,9 @@ def push_trial(ctrl, direction, impulse: float, seed: int, criterion: str = "str
     return good, why, m
 
 
-def push_search(ctrl, name: str, seed: int, criterion: str = "strict", iters: int = 6) -> dict:
+def push_search(
+    ctrl, name: str, seed: int, criterion: str = "strict", iters: int = 6, duration=PUSH_FOR
+) -> dict:
     """The largest recovered push along :data:`PUSH_DIRECTIONS` ``[name]``, by bisection.
 
     The bound is the ankle strategy's of the four feet at the state the push meets (the
@@ -199,7 +209,7 @@ def push_search(ctrl, name: str, seed: int, criterion: str = "strict", iters: in
     tried = []
 
     def ok(j):
-        good, why, m = push_trial(ctrl, direction, j, seed, criterion)
+        good, why, m = push_trial(ctrl, direction, j, seed, criterion, duration)
         tried.append({"impulse": j, "recovered": good, "why": why, "min_fz": m["min_fz_down"]})
         return good, why
 
@@ -209,6 +219,7 @@ def push_search(ctrl, name: str, seed: int, criterion: str = "strict", iters: in
         "case": name,
         "seed": seed,
         "criterion": criterion,
+        "push_for": duration,
         **search,
         "ankle_bound": bound,
         "fraction": search["impulse"] / bound,
@@ -219,5 +230,5 @@ def push_search(ctrl, name: str, seed: int, criterion: str = "strict", iters: in
 def run_unit(ctrl, unit: Unit) -> dict:
     """Runs one :class:`Unit` with ``ctrl``; its row."""
     if unit.group == "push":
-        return push_search(ctrl, unit.case, unit.seed, unit.criterion)
+        return push_search(ctrl, unit.case, unit.seed, unit.criterion, duration=unit.push_for)
     return run_disturbed(ctrl, unit.group, unit.case, unit.seed)
