@@ -15,6 +15,10 @@ about the stance held fixed through a push; the least fraction of the ankle boun
 steps) at which some foot's load reaches zero within 100 ms of the push's start, for 20
 and 100 ms pushes in each direction (MuJoCo C only; a second).
 
+``--trace J --direction fwd --seeds 0``: instead, one push of ``J`` N s traced tick by tick
+from its start: each foot's load in the plant beside Eq 3's load for the plant's own state
+and the torque the plant applied (the model's contact condition: every foot held).
+
 ``--merge A.json B.json ...``: instead, one table of the rows of earlier runs (parts run on
 different machines or at different times; their machines are listed).
 
@@ -205,6 +209,36 @@ def _frozen(out: Path) -> None:
     print(text)
 
 
+def _trace(impulse: float, direction: str, seed: int, ticks: int = 30) -> None:
+    import jax.numpy as jnp
+
+    import mppi_jax as mj
+    from mppi_jax.sim import disturb
+
+    robot = qp.load_quadruped()
+    ctrl = qp.make_controller(robot, qp.pose_task(robot))
+    u = np.asarray(qs.PUSH_DIRECTIONS[direction])
+    push = disturb.Push(qs.PUSH_AT, (impulse * u[0], impulse * u[1], 0.0), qs.PUSH_FOR)
+    log = qp.run_quadruped(
+        ctrl,
+        ctrl.make_params(),
+        duration=qs.PUSH_AT + ticks * ctrl.config.dt,
+        key=jax.random.key(seed),
+        pushes=(push,),
+    )
+    dt = robot.dtype
+    wrench = jax.jit(lambda q, qd, tau: mj.contact_dynamics(robot, q, qd, tau).wrench)
+    print(f"| t [s] | plant fz {list(qp.LEGS)} [N] | Eq 3 fz at the plant's state and torque [N] |")
+    print("|---|---|---|")
+    for k in range(int(round(qs.PUSH_AT / ctrl.config.dt)) - 1, len(log.t)):
+        args = (jnp.asarray(log.q[k], dt), jnp.asarray(log.qd[k], dt), jnp.asarray(log.tau[k], dt))
+        model = np.asarray(wrench(*args)).reshape(-1, 3)[:, 2]
+        print(
+            f"| {log.t[k]:.3f} | {', '.join(f'{v:.1f}' for v in log.fz[k])} | "
+            f"{', '.join(f'{v:.1f}' for v in model)} |"
+        )
+
+
 def _merge(paths, out: Path) -> None:
     docs = [json.loads(Path(f).read_text()) for f in paths]
     lengths = sorted({d.get("push_for", qs.PUSH_FOR) for d in docs})
@@ -238,7 +272,12 @@ def main(argv=None):
     p.add_argument("--out", type=Path, default=Path("benchmarks/results/quadruped/stress.md"))
     p.add_argument("--merge", nargs="+", type=Path, default=None, help="tabulate these runs")
     p.add_argument("--frozen", action="store_true", help="instead: pushes with no controller")
+    p.add_argument("--trace", type=float, default=None, help="instead: trace one push [N s]")
+    p.add_argument("--direction", default="fwd", choices=list(qs.PUSH_DIRECTIONS))
     a = p.parse_args(argv)
+    if a.trace is not None:
+        _trace(a.trace, a.direction, a.seeds[0])
+        return
     if a.frozen:
         _frozen(a.out)
         return

@@ -452,6 +452,54 @@ def test_zmp_scatter_matches_mujoco_connect(robot64, mask):
 
 
 @pytest.mark.parametrize("mask", [(1, 1, 1, 1), (1, 1, 0, 1)])
+def test_load_scatter_matches_mujoco_connect(robot64, mask):
+    """Each foot's load scatter from one step's torque noise against MuJoCo's constrained
+    dynamics, the feet of ``mask`` held by connects: each joint's torque changes each
+    connect's vertical force as MuJoCo's solver says (to its soft constraints' 1e-2), from
+    the holding torque's loads (Eq 3's magnitudes, to 1e-2 of the weight); linear in the
+    noise."""
+    from mppi_jax.robots.quadruped.margins import load_scatter
+
+    r = robot64
+    m = _connect_model(r, 0.9999, mask)
+    d = mujoco.MjData(m)
+    d.qpos[:] = r.q0
+    mujoco.mj_kinematics(m, d)
+    on = [i for i in range(4) if mask[i]]
+    for k, i in enumerate(on):
+        d.mocap_pos[k] = d.site_xpos[r.contact_sites[i]]
+    with jax.enable_x64(True):
+        mask_j = jnp.asarray(mask, float)
+        tau0, lam = mj.static_torques(r, jnp.asarray(r.q0), None, mask_j)
+    tau0 = np.asarray(tau0)
+    weight = mujoco.mj_getTotalmass(r.mj_model) * 9.81
+
+    def loads(tau):
+        d.qvel[:] = 0.0
+        d.ctrl[:] = tau * r.ctrl_per_torque
+        mujoco.mj_forward(m, d)
+        f = np.zeros(4)
+        for k, i in enumerate(on):  # the vertical row of each connect (world axes)
+            rows = np.flatnonzero(d.efc_id == k)
+            f[i] = d.efc_force[rows[2]]
+        return f
+
+    base = loads(tau0)
+    # One sign for all (MuJoCo's connect force acts on the anchor's side); on three feet at
+    # the stance the CoM sits on the triangle's edge and one foot pulls.
+    want_rest = np.asarray(lam).reshape(4, 3)[:, 2] * np.asarray(mask)
+    sign = np.sign(base[on[1]] * want_rest[on[1]])
+    np.testing.assert_allclose(sign * base, want_rest, atol=1e-2 * weight)
+    sigma = np.linspace(0.5, 1.5, r.nu)  # [N m], each joint its own
+    dfz = np.stack([loads(tau0 + sigma[j] * np.eye(r.nu)[j]) - base for j in range(r.nu)])
+    want = np.sqrt(np.sum(dfz**2, axis=0))
+    got = load_scatter(r, r.q0, sigma, np.asarray(mask))
+    np.testing.assert_allclose(got, want, rtol=1e-2, atol=1e-9)
+    np.testing.assert_allclose(load_scatter(r, r.q0, 2 * sigma, np.asarray(mask)), 2 * got)
+    assert 1.0 < got.max() < 30.0  # [N]: of the loads' order (30 N a foot), not rounding
+
+
+@pytest.mark.parametrize("mask", [(1, 1, 1, 1), (1, 1, 0, 1)])
 def test_load_shared_by_least_squares(robot64, mask):
     """The pose task's split of the contact wrench: the same total force and moment, no
     load on a lifted foot or on one fully unloaded, half the share on one half unloaded, the

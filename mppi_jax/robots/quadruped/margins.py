@@ -21,7 +21,8 @@ inside the shrunk polygon:
   is the task's ``zmp_margin`` plus :func:`noise_margin` on those three feet.
 
 And what balance can take from a push at all: :func:`ankle_bound`, the linear inverted
-pendulum's largest recoverable impulse in a direction (the CoP held at the polygon's edge).
+pendulum's largest recoverable impulse in a direction (the CoP held at the polygon's edge);
+how far one step's noise moves each foot's load: :func:`load_scatter`.
 """
 
 from __future__ import annotations
@@ -34,7 +35,7 @@ from mppi_jax.robots.planar_biped.biped import contact_inverse_mass
 from mppi_jax.robots.quadruped.episode import foot_radii
 from mppi_jax.support import support_region_from_points
 
-__all__ = ["zmp_scatter", "step_sigma", "noise_margin", "ankle_bound"]
+__all__ = ["zmp_scatter", "load_scatter", "step_sigma", "noise_margin", "ankle_bound"]
 
 
 def zmp_scatter(robot: Robot, q, step_sigma, contact_mask=None) -> np.ndarray:
@@ -56,6 +57,37 @@ def zmp_scatter(robot: Robot, q, step_sigma, contact_mask=None) -> np.ndarray:
     z = d.subtree_com[1][2] - feet_z
     gravity = float(-m.opt.gravity[2])
     return z / gravity * np.sqrt(np.sum(A[:2] ** 2, axis=1))
+
+
+def load_scatter(robot: Robot, q, step_sigma, contact_mask=None) -> np.ndarray:
+    """How far one rollout step's torque noise moves each foot's normal force, its std [N].
+
+    Eq 3's contact force is linear in the torque: ``d lam / d tau = -(Jc M^-1 Jc^T)^-1 Jc
+    M^-1 B`` (M and the feet's point Jacobians from MuJoCo C at ``q``, world axes). Each
+    joint's noise ``step_sigma`` ``(nu,)`` [N m] independent, foot ``i``'s normal force
+    scatters by ``sqrt(sum_j (d fz_i / d tau_j sigma_j)^2)``; ``(nf,)``, zero for the feet
+    not in ``contact_mask`` (default all down).
+    """
+    m = robot.mj_model
+    mask = np.ones(len(robot.contact_sites)) if contact_mask is None else contact_mask
+    d = mujoco.MjData(m)
+    d.qpos[:] = np.asarray(q, float)
+    mujoco.mj_forward(m, d)
+    M = np.zeros((m.nv, m.nv))
+    mujoco.mj_fullM(m, d, M)
+    on = [i for i, s in enumerate(mask) if s]
+    rows = []
+    for i in on:
+        jp = np.zeros((3, m.nv))
+        mujoco.mj_jacSite(m, d, jp, None, int(robot.contact_sites[i]))
+        rows.append(jp)
+    J = np.vstack(rows)
+    Mi_B = np.linalg.solve(M, robot.B)
+    dlam = -np.linalg.solve(J @ np.linalg.solve(M, J.T), J @ Mi_B)  # (3 k, nu)
+    out = np.zeros(len(robot.contact_sites))
+    fz = dlam[2::3] * np.asarray(step_sigma, float)[None, :]
+    out[on] = np.sqrt(np.sum(fz**2, axis=1))
+    return out
 
 
 def step_sigma(robot: Robot, sigma, config) -> np.ndarray:
