@@ -188,6 +188,19 @@ def _connect_model(robot, solimp, mask=(1, 1, 1, 1)):
     return spec.compile()
 
 
+def _anchored_at_stance(robot, mask):
+    """:func:`_connect_model` at the stance, each anchor where its foot stands; with the
+    ``MjData`` and the indices of the feet held."""
+    m = _connect_model(robot, 0.9999, mask)
+    d = mujoco.MjData(m)
+    d.qpos[:] = robot.q0
+    mujoco.mj_kinematics(m, d)
+    on = [i for i in range(4) if mask[i]]
+    for k, i in enumerate(on):
+        d.mocap_pos[k] = d.site_xpos[robot.contact_sites[i]]
+    return m, d, on
+
+
 def test_matches_mujoco_connect(robot64):
     """Agreement with MuJoCo's constrained dynamics, each foot's centre held by a connect.
 
@@ -417,13 +430,7 @@ def test_zmp_scatter_matches_mujoco_connect(robot64, mask):
     from mppi_jax.robots.quadruped.margins import noise_margin, step_sigma, zmp_scatter
 
     r = robot64
-    m = _connect_model(r, 0.9999, mask)
-    d = mujoco.MjData(m)
-    d.qpos[:] = r.q0
-    mujoco.mj_kinematics(m, d)
-    on = [i for i in range(4) if mask[i]]
-    for k, i in enumerate(on):
-        d.mocap_pos[k] = d.site_xpos[r.contact_sites[i]]
+    m, d, on = _anchored_at_stance(r, mask)
     sigma = np.linspace(0.5, 1.5, r.nu)  # [N m], each joint its own
 
     def com_acc(tau):
@@ -461,13 +468,7 @@ def test_load_scatter_matches_mujoco_connect(robot64, mask):
     from mppi_jax.robots.quadruped.margins import load_scatter
 
     r = robot64
-    m = _connect_model(r, 0.9999, mask)
-    d = mujoco.MjData(m)
-    d.qpos[:] = r.q0
-    mujoco.mj_kinematics(m, d)
-    on = [i for i in range(4) if mask[i]]
-    for k, i in enumerate(on):
-        d.mocap_pos[k] = d.site_xpos[r.contact_sites[i]]
+    m, d, on = _anchored_at_stance(r, mask)
     with jax.enable_x64(True):
         mask_j = jnp.asarray(mask, float)
         tau0, lam = mj.static_torques(r, jnp.asarray(r.q0), None, mask_j)
