@@ -6,8 +6,9 @@ as does any model with a free root joint and sites ``foot_FL``, ``foot_RL``, ``f
 (:mod:`.model`), the pose task (:mod:`.tasks`: a trunk pose goal on the feet in contact,
 a foot unloaded, lifted to a target and put back), the defaults (:mod:`.defaults`), the
 closed loop on the C plant (:mod:`.episode`) and on the MJX plant, batched
-(:mod:`.mjx_episode`), and the schedule of a foot lifted and put
-back (:mod:`.lift`).
+(:mod:`.mjx_episode`), the schedule of a foot lifted and put
+back (:mod:`.lift`), the margins its noise and the physics set (:mod:`.margins`) and the
+balance catalogue's disturbances in 3D (:mod:`.stress`).
 
 Example::
 
