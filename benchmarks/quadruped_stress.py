@@ -146,7 +146,7 @@ def frozen_unload(robot, tau, direction, impulse: float, duration: float) -> flo
     import mujoco
 
     import mppi_jax as mj
-    from mppi_jax.robots.quadruped.episode import _forces, foot_geoms
+    from mppi_jax.robots.quadruped.episode import foot_forces, foot_geoms
 
     m = robot.mj_model
     plant = mj.make_plant_params(robot)
@@ -165,7 +165,7 @@ def frozen_unload(robot, tau, direction, impulse: float, duration: float) -> flo
         d.ctrl[:] = mj.plant.to_ctrl(robot, mj.eq4(robot, tau, robot.q0, d.qpos, d.qvel, plant))
         mujoco.mj_step(m, d)
         if t >= 1.0:
-            least = min(least, float(_forces(m, d, feet, ground, buf)[0].min()))
+            least = min(least, float(foot_forces(m, d, feet, ground, buf)[0].min()))
     return least
 
 

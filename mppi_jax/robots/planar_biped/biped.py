@@ -21,7 +21,15 @@ import numpy as np
 
 from mppi_jax.robot import Robot, load_robot, model_path
 
-__all__ = ["Biped", "BOTH", "feet_of", "load_biped", "contact_inverse_mass", "joint_inertia"]
+__all__ = [
+    "Biped",
+    "BOTH",
+    "feet_of",
+    "load_biped",
+    "contact_terms",
+    "contact_inverse_mass",
+    "joint_inertia",
+]
 
 #: The name of the contact set with every foot down.
 BOTH = "both"
@@ -118,13 +126,12 @@ def load_biped(
     )
 
 
-def contact_inverse_mass(robot: Robot, q=None, contact_mask=None):
-    """``Mc^-1 = M^-1 - M^-1 Jc^T (Jc M^-1 Jc^T)^-1 Jc M^-1`` at ``q`` (default the keyframe).
+def contact_terms(robot: Robot, q=None, contact_mask=None):
+    """MuJoCo C's mass matrix and the contact rows' Jacobian at ``q`` (default the keyframe).
 
-    The contact-consistent response of the generalised velocities to a generalised force
-    (what Eq 3 gives), from MuJoCo C, with only the contact sites at 1 in ``contact_mask``
-    holding (default all). Returns ``(Mc_inv (nv, nv), data)``, ``data`` the ``MjData`` at
-    ``q`` after ``mj_forward``.
+    ``J`` stacks, for each contact site at 1 in ``contact_mask`` (default all), the rows of
+    ``[Jp; Jr]`` its ``contact_rows`` name (world axes). Returns ``(M (nv, nv), J, data)``,
+    ``data`` the ``MjData`` at ``q`` after ``mj_forward``.
     """
     m = robot.mj_model
     d = mujoco.MjData(m)
@@ -140,7 +147,18 @@ def contact_inverse_mass(robot: Robot, q=None, contact_mask=None):
         jp, jr = np.zeros((3, m.nv)), np.zeros((3, m.nv))
         mujoco.mj_jacSite(m, d, jp, jr, site)
         rows.append(np.vstack([jp, jr])[list(sel)])
-    J = np.vstack(rows)
+    return M, np.vstack(rows), d
+
+
+def contact_inverse_mass(robot: Robot, q=None, contact_mask=None):
+    """``Mc^-1 = M^-1 - M^-1 Jc^T (Jc M^-1 Jc^T)^-1 Jc M^-1`` at ``q`` (default the keyframe).
+
+    The contact-consistent response of the generalised velocities to a generalised force
+    (what Eq 3 gives), from MuJoCo C (:func:`contact_terms`), with only the contact sites at
+    1 in ``contact_mask`` holding (default all). Returns ``(Mc_inv (nv, nv), data)``, ``data``
+    the ``MjData`` at ``q`` after ``mj_forward``.
+    """
+    M, J, d = contact_terms(robot, q, contact_mask)
     Mi = np.linalg.inv(M)
     return Mi - Mi @ J.T @ np.linalg.pinv(J @ Mi @ J.T) @ J @ Mi, d
 

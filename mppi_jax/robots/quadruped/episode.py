@@ -23,7 +23,15 @@ from mppi_jax.plant import PlantParams, eq4, make_plant_params, to_ctrl
 from mppi_jax.sim import disturb
 from mppi_jax.sim.log import num_substeps, num_ticks
 
-__all__ = ["QuadrupedLog", "run_quadruped", "pose_metrics", "foot_geoms", "foot_radii", "DOWN_FZ"]
+__all__ = [
+    "QuadrupedLog",
+    "run_quadruped",
+    "pose_metrics",
+    "foot_geoms",
+    "foot_radii",
+    "foot_forces",
+    "DOWN_FZ",
+]
 
 #: A foot carrying more than this [N] in the plant counts as down.
 DOWN_FZ = 1.0
@@ -97,8 +105,12 @@ def foot_radii(robot) -> np.ndarray:
     return out
 
 
-def _forces(m, d, feet, ground, buf):
-    """Per foot the normal force on it [N], and how many other bodies touch the floor."""
+def foot_forces(m, d, feet, ground, buf):
+    """Per foot the normal force on it [N], and how many other bodies touch the floor.
+
+    ``feet``: per foot its geom ids (:func:`foot_geoms`); ``ground``: the floor's geom ids;
+    ``buf``: a ``(6,)`` scratch array for ``mj_contactForce``.
+    """
     fz = np.zeros(len(feet))
     other = 0
     for i in range(d.ncon):
@@ -248,7 +260,7 @@ def run_quadruped(
                 mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_SITE, sid, vel, 0)
                 w, v = vel[:3], vel[3:]
                 slid[i] += h * (v[:2] + radius[i] * np.array([-w[1], w[0]]))
-        fz, other = _forces(m, d, feet, ground, buf)
+        fz, other = foot_forces(m, d, feet, ground, buf)
         pos = np.array([d.site_xpos[s] for s in sites])
         down = fz > DOWN_FZ
         slid[~down | ~was_down] = 0.0  # lifted, or just set down: slip counts from here

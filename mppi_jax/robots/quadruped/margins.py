@@ -31,7 +31,7 @@ import mujoco
 import numpy as np
 
 from mppi_jax.robot import Robot
-from mppi_jax.robots.planar_biped.biped import contact_inverse_mass
+from mppi_jax.robots.planar_biped.biped import contact_inverse_mass, contact_terms
 from mppi_jax.robots.quadruped.episode import foot_radii
 from mppi_jax.support import support_region_from_points
 
@@ -63,30 +63,23 @@ def load_scatter(robot: Robot, q, step_sigma, contact_mask=None) -> np.ndarray:
     """How far one rollout step's torque noise moves each foot's normal force, its std [N].
 
     Eq 3's contact force is linear in the torque: ``d lam / d tau = -(Jc M^-1 Jc^T)^-1 Jc
-    M^-1 B`` (M and the feet's point Jacobians from MuJoCo C at ``q``, world axes). Each
+    M^-1 B`` (M and the contact rows' Jacobian from MuJoCo C at ``q``,
+    :func:`mppi_jax.robots.planar_biped.biped.contact_terms`). Each
     joint's noise ``step_sigma`` ``(nu,)`` [N m] independent, foot ``i``'s normal force
     scatters by ``sqrt(sum_j (d fz_i / d tau_j sigma_j)^2)``; ``(nf,)``, zero for the feet
     not in ``contact_mask`` (default all down).
     """
-    m = robot.mj_model
     mask = np.ones(len(robot.contact_sites)) if contact_mask is None else contact_mask
-    d = mujoco.MjData(m)
-    d.qpos[:] = np.asarray(q, float)
-    mujoco.mj_forward(m, d)
-    M = np.zeros((m.nv, m.nv))
-    mujoco.mj_fullM(m, d, M)
-    on = [i for i, s in enumerate(mask) if s]
-    rows = []
-    for i in on:
-        jp = np.zeros((3, m.nv))
-        mujoco.mj_jacSite(m, d, jp, None, int(robot.contact_sites[i]))
-        rows.append(jp)
-    J = np.vstack(rows)
-    Mi_B = np.linalg.solve(M, robot.B)
-    dlam = -np.linalg.solve(J @ np.linalg.solve(M, J.T), J @ Mi_B)  # (3 k, nu)
-    out = np.zeros(len(robot.contact_sites))
-    fz = dlam[2::3] * np.asarray(step_sigma, float)[None, :]
-    out[on] = np.sqrt(np.sum(fz**2, axis=1))
+    M, J, _ = contact_terms(robot, q, mask)
+    dlam = -np.linalg.solve(J @ np.linalg.solve(M, J.T), J @ np.linalg.solve(M, robot.B))
+    out, row = np.zeros(len(robot.contact_sites)), 0
+    for i, (sel, on) in enumerate(zip(robot.contact_rows, mask)):
+        if not on:
+            continue
+        if 2 in sel:  # the foot's normal-force row (world z)
+            fz = dlam[row + list(sel).index(2)] * np.asarray(step_sigma, float)
+            out[i] = np.sqrt(np.sum(fz**2))
+        row += len(sel)
     return out
 
 
